@@ -15,7 +15,7 @@ $(BIN)/python:
 $(STAMP): pyproject.toml | $(BIN)/python
 	bash scripts/ensure_syslibs.sh
 	$(BIN)/pip install -q $(TORCH)
-	$(BIN)/pip install -q -e .
+	$(BIN)/pip install -q -e '.[viewers]'
 	touch $@
 
 $(DEV_STAMP): $(STAMP)

@@ -37,3 +37,10 @@ class Trace:
         """Forget a frame's arrays (long sequences stream instead of accumulating)."""
         for k in [k for k in self._data if k[0] == frame]:
             del self._data[k]
+
+    def pop_frame(self, frame: int) -> Trace:
+        """Move a frame's arrays into a Trace of their own (and out of this one)."""
+        out = Trace()
+        for k in [k for k in self._data if k[0] == frame]:
+            out._data[k] = self._data.pop(k)
+        return out

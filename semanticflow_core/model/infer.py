@@ -38,6 +38,7 @@ class Prediction:
     seen: np.ndarray
     ego_motion: np.ndarray
     output: ModelOutput
+    seen1: np.ndarray | None = None  # (M,) bool, the points of t+1 the network saw
 
 
 def predict_pair(
@@ -101,7 +102,7 @@ def predict_pair(
             trace.put("model/gru", f"label_{k}", label_k, ts)
         for key, value in (("flow", flow), ("label", label), ("score", score), ("seen", keep0)):
             trace.put("model/output", key, value, ts)
-    return Prediction(flow.astype(np.float32), label, score, keep0, em, out)
+    return Prediction(flow.astype(np.float32), label, score, keep0, em, out, keep1)
 
 
 def infer_scene(

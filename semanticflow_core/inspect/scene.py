@@ -1,0 +1,72 @@
+"""Streaming :class:`FrameState` over a range of a scene's frames.
+
+Memory holds two frames' labels and one frame's trace whatever the range's length: each
+frame's records move into its own :class:`~semanticflow_core.trace.Trace` when its state
+is built, and the consumer (a logger) drops the state when it has used it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from ..coarse.config import CoarseConfig
+from ..coarse.labels_file import LabelsFile
+from ..coarse.window import label_frames
+from ..data.scene import Scene
+from ..errors import InputError
+from ..eval.flow import REGION_PRESETS, EvalRegionConfig
+from ..trace import Trace
+from .state import FrameState, ModelSetup, frame_state
+
+
+def load_setup(path: str | Path, device: str = "cpu", preset: str | None = None) -> ModelSetup:
+    """A checkpoint as a :class:`ModelSetup` with the crop, ground removal and losses it
+    was trained with (another preset than ``preset`` is refused)."""
+    from ..train.checkpoint import load_model
+
+    model, cfg, _ = load_model(path, device, preset)
+    return ModelSetup(model, cfg.data.range_m, cfg.data.remove_ground, cfg.loss, device, cfg.seed)
+
+
+def inspect_scene(
+    scene: Scene,
+    frames: range,
+    coarse: CoarseConfig,
+    model: ModelSetup | None = None,
+    labels: LabelsFile | None = None,
+    context: int = 3,
+    region: EvalRegionConfig = REGION_PRESETS["opensceneflow"],
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[FrameState]:
+    """Yield the state of every frame t in ``frames`` that has a successor.
+
+    Coarse labels come from ``labels`` (a sidecar file) when given, else from the coarse
+    stage run over the range plus ``context`` frames each side (:func:`label_frames`).
+    """
+    n = len(scene)
+    wanted = [i for i in frames if i + 1 < n]
+    if not wanted:
+        raise InputError(scene.path, "the frame range has no frame with a successor (a pair)")
+    start, stop = wanted[0], wanted[-1] + 2  # t+1 of the last wanted frame is labelled too
+    shared = Trace()
+    if labels is not None:
+        stream = ((i, labels.frame(i, scene.num_points(i))) for i in range(start, stop))
+    else:
+        stream = label_frames(scene, start, stop, coarse, context, shared)
+    prev = None
+    done = 0
+    for i, lab in stream:
+        if prev is not None and prev[0] in frames:
+            j, lab0 = prev
+            pair = scene.pair(j)
+            state = frame_state(
+                j, pair, lab0, lab, model, shared.pop_frame(lab0.timestamp_ns), region
+            )
+            done += 1
+            if progress:
+                progress(done, len(wanted))
+            yield state
+        elif prev is not None:
+            shared.drop_frame(prev[1].timestamp_ns)
+        prev = (i, lab)

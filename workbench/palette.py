@@ -1,0 +1,89 @@
+"""Colours shared by every viewer (Rerun, Viser, Streamlit plots), so an instance, a
+confusion class or an error level looks the same wherever a developer meets it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from semanticflow_core.inspect.state import CONFUSION_NAMES, FN, FP, TN, TP, UNSCORED
+
+BACKGROUND = (120, 120, 120)  # points in no instance / static
+GROUND = (92, 84, 70)
+FRAME0 = (80, 160, 255)  # points of t
+FRAME1 = (255, 170, 60)  # points of t+1
+DYNAMIC = (235, 40, 40)
+PRED_ARROW = (255, 60, 200)
+GT_ARROW = (40, 220, 120)
+NAN = (45, 45, 45)
+
+CONFUSION_COLOURS = {
+    TN: (150, 150, 150),
+    FP: (255, 150, 0),
+    FN: (220, 0, 220),
+    TP: (30, 200, 60),
+    UNSCORED: (60, 60, 60),
+}
+CONFUSION = {k: (CONFUSION_NAMES[k], CONFUSION_COLOURS[k]) for k in CONFUSION_NAMES}
+
+
+def instance_colour(i: int) -> tuple[int, int, int]:
+    """A stable, saturated colour for instance id ``i`` (0 = background grey).
+
+    Hues step by the golden angle, so consecutive ids land far apart on the wheel, and
+    two lightness levels alternate so neighbours differ in brightness too.
+    """
+    if i <= 0:
+        return BACKGROUND
+    h = (i * 0.618033988749895) % 1.0
+    v = 1.0 if i % 2 else 0.78
+    return _hsv(h, 0.85, v)
+
+
+def instance_colours(ids: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of per-point instance ids."""
+    ids = np.asarray(ids)
+    uniq, inv = np.unique(ids, return_inverse=True)
+    table = np.array([instance_colour(int(u)) for u in uniq], np.uint8).reshape(-1, 3)
+    return table[inv.reshape(-1)]
+
+
+def heat(values: np.ndarray, vmax: float | None = None, vmin: float = 0.0) -> np.ndarray:
+    """(N, 3) uint8 turbo colours of ``values`` over [vmin, vmax] (NaN: dark grey).
+
+    ``vmax`` defaults to the 99th percentile of the finite values, so one outlier does
+    not wash the map out.
+    """
+    v = np.asarray(values, np.float64).reshape(-1)
+    finite = np.isfinite(v)
+    out = np.tile(np.array(NAN, np.uint8), (len(v), 1))
+    if not finite.any():
+        return out
+    if vmax is None:
+        vmax = float(np.percentile(v[finite], 99))
+    span = max(vmax - vmin, 1e-9)
+    x = np.clip((v[finite] - vmin) / span, 0.0, 1.0)
+    out[finite] = _turbo(x)
+    return out
+
+
+def confusion_colours(classes: np.ndarray) -> np.ndarray:
+    table = np.array([CONFUSION_COLOURS[k] for k in sorted(CONFUSION_COLOURS)], np.uint8)
+    return table[np.asarray(classes, np.int64)]
+
+
+def _hsv(h: float, s: float, v: float) -> tuple[int, int, int]:
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb(h, s, v)
+    return int(r * 255), int(g * 255), int(b * 255)
+
+
+def _turbo(x: np.ndarray) -> np.ndarray:
+    # Google's polynomial approximation of turbo: no matplotlib import on the hot path.
+    x = np.clip(x, 0.0, 1.0)[:, None]
+    r = np.array([0.13572138, 4.61539260, -42.66032258, 132.13108234, -152.94239396, 59.28637943])
+    g = np.array([0.09140261, 2.19418839, 4.84296658, -14.18503333, 4.27729857, 2.82956604])
+    b = np.array([0.10667330, 12.64194608, -60.58204836, 110.36276771, -89.90310912, 27.34824973])
+    powers = x ** np.arange(6)[None, :]
+    rgb = np.stack([powers @ r, powers @ g, powers @ b], axis=1)
+    return (np.clip(rgb, 0.0, 1.0) * 255).astype(np.uint8)
