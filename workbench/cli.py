@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     model_cmds.add_parsers(sub)
     eval_cmd.add_parser(sub)
     eval_cmd.add_bench_parser(sub)
+    __import__("workbench.review_cmd", fromlist=["add_parser"]).add_parser(sub)
 
     d = sub.add_parser("demo", help="the main job on a folder of scenes (used by make demo)")
     d.add_argument("data", type=Path, nargs="?", default=Path("sample_logs"))

@@ -1,0 +1,124 @@
+"""The label-failure review over a scene: pseudo-labels, predictions and ground truth in,
+a ranked :class:`~.review.ReviewReport` out.
+
+Frames t that have a successor are reviewed. Their pseudo-labels come from a sidecar
+(:func:`~semanticflow_core.coarse.labels_file.open_labels`) or, without one, from the
+coarse stage run in memory over the frames plus ``context`` frames each side (the whole
+scene: the same labels ``semanticflow label`` writes). Predictions come from a file of
+``semanticflow infer`` (read with :func:`.evaluate.read_prediction`); every wanted frame
+is checked in it before any work, so a predictions file of another scene fails at once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..coarse.config import CoarseConfig
+from ..coarse.labels_file import LabelsFile
+from ..coarse.window import label_frames
+from ..data.scene import Scene
+from ..errors import InputError
+from .evaluate import read_prediction
+from .review import ReviewConfig, ReviewEntry, ReviewReport, rank
+from .review_frame import review_inputs
+from .review_kinds import review_frame
+
+NEEDS_GT_OR_PRED = "no ground truth and no predictions: review needs ground truth or --pred"
+
+
+def frame_has_ground_truth(scene: Scene, i: int) -> bool:
+    """Whether pair ``i`` has ground-truth flow and an ego motion (stored or from poses),
+    from the file's keys only."""
+    if not scene.has_key(i, "flow"):
+        return False
+    return scene.has_key(i, "ego_motion") or (
+        scene.has_key(i, "pose") and scene.has_key(i + 1, "pose")
+    )
+
+
+def review_scene(
+    scene: Scene,
+    cfg: ReviewConfig | None = None,
+    labels: LabelsFile | None = None,
+    pred_path: str | Path | None = None,
+    frames: range | None = None,
+    coarse: CoarseConfig | None = None,
+    context: int = 3,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReviewReport:
+    """Review ``frames`` (default: all) of ``scene`` and rank the failures (module doc).
+
+    Raises :class:`InputError` when no wanted frame has a successor, when there is
+    neither ground truth nor ``pred_path``, or when a file does not fit the scene.
+    """
+    n = len(scene)
+    wanted = [i for i in (frames if frames is not None else range(n)) if i + 1 < n]
+    if not wanted:
+        raise InputError(scene.path, "no frame with a successor (a pair) to review")
+    if pred_path is None and not any(frame_has_ground_truth(scene, i) for i in wanted):
+        raise InputError(scene.path, NEEDS_GT_OR_PRED)
+    cfg = cfg or ReviewConfig()
+    coarse = coarse or CoarseConfig()
+    pred = _open_predictions(Path(pred_path), scene, wanted) if pred_path is not None else None
+    if labels is not None:
+        stream = ((i, labels.frame(i, scene.num_points(i))) for i in wanted)
+        source = str(labels.path)
+    else:
+        stream = label_frames(scene, wanted[0], wanted[-1] + 1, coarse, context, None, progress)
+        source = f"computed in memory (CoarseConfig {coarse.digest()}, context {context})"
+    wanted_set = set(wanted)
+    entries: list[ReviewEntry] = []
+    reviewed: list[tuple[int, int, bool]] = []
+    try:
+        for done, (i, lab) in enumerate(stream, start=1):
+            if i not in wanted_set:
+                continue
+            pair = scene.pair(i)
+            f0 = pair.frame0
+            flow = label = ego = None
+            if pred is not None:
+                flow, label, _ = read_prediction(pred, f0.timestamp_ns, f0.num_points, pred_path)
+                g = pred[str(f0.timestamp_ns)]
+                ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else None
+            x = review_inputs(i, pair, lab, flow, label, ego)
+            entries += review_frame(x, cfg)
+            reviewed.append((i, f0.timestamp_ns, x.has_gt))
+            if progress and labels is not None:
+                progress(done, len(wanted))
+    finally:
+        if pred is not None:
+            pred.close()
+    return rank(
+        entries, reviewed, str(scene.path), source, None if pred_path is None else str(pred_path),
+        cfg,
+    )  # fmt: skip
+
+
+def _open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
+    """The predictions file, checked to hold every wanted frame with the scene's points."""
+    if not path.is_file():
+        raise InputError(path, "no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise InputError(path, f"not a readable HDF5 file ({str(e)[:100]})") from None
+    try:
+        for i in wanted:
+            ts = scene.timestamps[i]
+            g = f.get(str(ts))
+            if not isinstance(g, h5py.Group) or "flow" not in g or "label" not in g:
+                raise InputError(path, f"no prediction (flow and label) for frame {ts}")
+            if g["label"].shape != (scene.num_points(i),):
+                raise InputError(
+                    path,
+                    f"frame {ts}: prediction for {g['label'].shape[0]} points, the scene "
+                    f"frame has {scene.num_points(i)} (predictions of another scene?)",
+                )
+    except BaseException:
+        f.close()
+        raise
+    return f

@@ -1,0 +1,142 @@
+"""``semanticflow review SCENE.h5``: where the pseudo-labels (or predictions) fail most.
+
+Prints the top entries and the per-frame ranking as Markdown tables, with the commands
+that open each frame in Rerun (``semanticflow log``) and Viser (``semanticflow view``);
+``--json`` writes the whole report. The ranking itself is the core's
+(:mod:`semanticflow_core.eval.review`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from pathlib import Path
+
+from semanticflow_core.atomic import atomic_path
+from semanticflow_core.coarse.labels_file import LabelsFile, default_labels_path, open_labels
+from semanticflow_core.data import open_scene
+from semanticflow_core.data.scene_range import parse_frames
+from semanticflow_core.errors import InputError
+from semanticflow_core.eval.review import ReviewConfig, ReviewEntry, ReviewReport
+from semanticflow_core.eval.review_scene import review_scene
+
+from .commands import _Bar, load_json_config
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "review", help="rank the frames and clusters where the pseudo-labels or predictions fail"
+    )
+    p.add_argument("scene", type=Path, help="the scene file (.h5)")
+    p.add_argument(
+        "--labels",
+        type=Path,
+        help="pseudo-label sidecar (default: SCENE.labels.h5 when it exists, else the coarse "
+        "stage runs in memory with the default config)",
+    )
+    p.add_argument("--pred", type=Path, help="predictions file (semanticflow infer)")
+    p.add_argument("--frames", help="A:B, the frames to review (default: all)")
+    p.add_argument("--config", type=Path, help="a ReviewConfig as JSON (thresholds)")
+    p.add_argument("--top", type=int, default=20, help="entries and frames to print (default 20)")
+    p.add_argument("--json", type=Path, help="write the whole report as JSON here")
+    p.set_defaults(func=run)
+
+
+def resolve_labels(scene_path: Path, given: Path | None, scene) -> LabelsFile | None:
+    """The labels file to use: ``given``, else the default sidecar when it exists, else None
+    (the caller computes them)."""
+    path = given if given is not None else default_labels_path(scene_path)
+    if given is None and not path.exists():
+        return None
+    return open_labels(path, scene)
+
+
+def open_commands(scene: Path | str, frame: int, labels: Path | str | None) -> dict[str, str]:
+    """The commands that open ``frame``: its Rerun recording and the Viser viewer."""
+    lab = ["--labels", str(labels)] if labels is not None else []
+    log = ["semanticflow", "log", str(scene), "--frames", f"{frame}:{frame + 1}", *lab]
+    return {
+        "rerun": shlex.join([*log, "--save", f"review_frame_{frame}.rrd"]),
+        "viser": shlex.join(["semanticflow", "view", str(scene), "--frame", str(frame), *lab]),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.top < 1:
+        raise InputError("--top", f"must be at least 1, got {args.top}")
+    cfg = load_json_config(ReviewConfig, args.config) if args.config else ReviewConfig()
+    with open_scene(args.scene) as scene:
+        labels = resolve_labels(args.scene, args.labels, scene)
+        frames = parse_frames(args.frames, len(scene))
+        bar = _Bar(f"review {args.scene.name}")
+        try:
+            rep = review_scene(scene, cfg, labels, args.pred, frames, progress=bar)
+        finally:
+            bar.close()
+    labels_path = labels.path if labels is not None else None
+    print(format_report(rep, args.top, labels_path))
+    if args.json:
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(report_json(rep, labels_path), indent=2) + "\n")
+        print(f"\nreport: {args.json}")
+    return 0
+
+
+def report_json(rep: ReviewReport, labels: Path | None) -> dict:
+    """The core report's JSON, each entry and frame with the commands that open it."""
+    out = rep.to_json()
+    for row in out["entries"] + out["frames"]:
+        row["commands"] = open_commands(rep.scene, row["frame"], labels)
+    return out
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _kind(e: ReviewEntry) -> str:
+    return e.kind.replace("_", " ")
+
+
+def format_report(rep: ReviewReport, top: int, labels: Path | None) -> str:
+    with_gt = sum(f.ground_truth for f in rep.frames)
+    lines = [
+        f"review of {rep.scene}: {len(rep.frames)} frames ({with_gt} with ground truth), "
+        f"{len(rep.entries)} entries",
+        f"labels: {rep.labels}; predictions: {rep.pred or 'none'}",
+        "severity = badness × log2(1 + affected points); frame score = sum of its severities",
+        "",
+    ]
+    if not rep.entries:
+        lines.append("no failures found with these thresholds")
+    else:
+        lines += [
+            f"top {min(top, len(rep.entries))} entries",
+            "",
+            "| rank | frame | kind | source | id | points | severity | reason |",
+            "|---:|---:|---|---|---:|---:|---:|---|",
+        ]
+        for r, e in enumerate(rep.top(top), start=1):
+            lines.append(
+                f"| {r} | {e.frame} | {_kind(e)} | {e.source} | {e.object_id} | {e.points} | "
+                f"{e.severity:.2f} | {_cell(e.reason)} |"
+            )
+    lines += [
+        "",
+        "frames",
+        "",
+        "| rank | frame | score | entries | by kind |",
+        "|---:|---:|---:|---:|---|",
+    ]
+    shown = rep.frames[:top]
+    for r, f in enumerate(shown, start=1):
+        kinds = ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in sorted(f.counts.items()))
+        gt = "" if f.ground_truth else " (no ground truth)"
+        lines.append(f"| {r} | {f.frame} | {f.score:.2f} | {f.entries} | {kinds or '-'}{gt} |")
+    lines += ["", "open a frame"]
+    for f in shown:
+        if f.entries:
+            c = open_commands(rep.scene, f.frame, labels)
+            lines.append(f"- frame {f.frame}: `{c['rerun']}` or `{c['viser']}`")
+    return "\n".join(lines)

@@ -1,0 +1,314 @@
+"""The Review page: where the pseudo-labels (or predictions) fail most, ranked.
+
+The scene comes from the tune app's ``--data`` folder when that app is there (else a
+path typed in, or ``st.session_state['review_scene_path']``); labels default to the
+scene's sidecar, else the coarse stage runs in memory. The report (cached per files,
+mtimes, frames and thresholds) shows as a ranked table; the drill-down gives an entry's
+reason, a top-down plot of its frame with the entry's points highlighted, the commands
+that open the frame in Rerun and Viser, and a button that writes the frame's Rerun
+recording (when ``semanticflow log`` exists) for download.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import streamlit as st
+
+from semanticflow_core.config import tunables
+from semanticflow_core.errors import InputError
+from semanticflow_core.eval.review import ReviewConfig, ReviewEntry, ReviewReport
+from workbench import palette
+from workbench.review_cmd import open_commands
+
+_MAX_BACKGROUND = 20000  # points drawn around an entry, so the browser stays quick
+
+
+@st.cache_data(show_spinner=False, max_entries=16)
+def _report(
+    scene: str, mtimes: tuple, labels: str | None, pred: str | None, frames: str, cfg: dict
+) -> ReviewReport:
+    # mtimes (of scene, labels, predictions) only key the cache: a rewritten file reruns.
+    from semanticflow_core.coarse.labels_file import open_labels
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.data.scene_range import parse_frames
+    from semanticflow_core.eval.review_scene import review_scene
+
+    with open_scene(scene) as s:
+        lab = open_labels(labels, s) if labels else None
+        rng = parse_frames(frames or None, len(s), "frames")
+        return review_scene(s, ReviewConfig.from_dict(cfg), lab, pred, rng)
+
+
+@st.cache_data(show_spinner=False, max_entries=8)
+def _points(scene: str, mtime: int, frame: int) -> np.ndarray:
+    from semanticflow_core.data import open_scene
+
+    with open_scene(scene) as s:
+        return s.frame(frame).points
+
+
+def log_available() -> bool:
+    """Whether ``semanticflow log`` is registered in workbench/cli.py right now."""
+    from workbench.cli import build_parser
+
+    for a in build_parser()._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            return "log" in a.choices
+    return False
+
+
+def _scene_choices() -> list[Path] | None:
+    """The tune app's scene files (its ``--data`` folder), or None without that app."""
+    try:
+        from workbench.tune.compute import scene_files
+        from workbench.tune.tune_page import data_dir
+    except ImportError:
+        return None
+    try:
+        return scene_files(data_dir())
+    except InputError as e:
+        st.warning(str(e))
+        return None
+
+
+def _pick_scene(scene: str | Path | None) -> Path | None:
+    if scene is not None:
+        return Path(scene)
+    sb = st.sidebar
+    choices = _scene_choices()
+    if choices:
+        names = [p.name for p in choices]
+        tuned = st.session_state.get("tune_scene")
+        idx = names.index(tuned) if tuned in names else 0
+        return choices[names.index(sb.selectbox("scene", names, index=idx, key="review_scene"))]
+    text = sb.text_input(
+        "scene file", value=st.session_state.get("review_scene_path", ""), key="review_path"
+    )
+    return Path(text) if text.strip() else None
+
+
+def _thresholds() -> dict:
+    """One widget per ReviewConfig threshold, from its field metadata (the one declaration)."""
+    values = {}
+    with st.sidebar.expander("thresholds"):
+        defaults = ReviewConfig()
+        for f in tunables(ReviewConfig):
+            m, v = f.metadata, getattr(defaults, f.name)
+            if isinstance(v, int):
+                values[f.name] = st.number_input(
+                    f.name,
+                    int(m["lo"]),
+                    int(m["hi"]),
+                    v,
+                    int(m["step"] or 1),
+                    help=m["doc"],
+                    key=f"review.{f.name}",
+                )
+            else:
+                lo = float(m["lo"]) + (float(m["step"]) if m.get("lo_open") else 0.0)
+                values[f.name] = st.slider(
+                    f.name,
+                    lo,
+                    float(m["hi"]),
+                    float(v),
+                    float(m["step"]),
+                    help=m["doc"],
+                    key=f"review.{f.name}",
+                )
+    return values
+
+
+def _mtime(p: str | None) -> int:
+    return Path(p).stat().st_mtime_ns if p and Path(p).exists() else 0
+
+
+def entry_rows(entries: tuple[ReviewEntry, ...]) -> list[dict]:
+    return [
+        {
+            "rank": r,
+            "frame": e.frame,
+            "kind": e.kind,
+            "source": e.source,
+            "id": e.object_id,
+            "points": e.points,
+            "severity": round(e.severity, 2),
+            "reason": e.reason,
+        }
+        for r, e in enumerate(entries, start=1)
+    ]
+
+
+def topdown_figure(points: np.ndarray, e: ReviewEntry, half_m: float = 20.0):
+    """Bird's-eye plot of the frame around the entry: its points blue, the wrong ones red."""
+    try:
+        import plotly.graph_objects as go
+    except ImportError:
+        raise ImportError("plotly is not installed: pip install -e '.[viewers]'") from None
+    cx, cy = e.centroid[0], e.centroid[1]
+    near = np.flatnonzero(
+        (np.abs(points[:, 0] - cx) < half_m) & (np.abs(points[:, 1] - cy) < half_m)
+    )
+    near = near[:: max(1, len(near) // _MAX_BACKGROUND)]
+    rgb = lambda c: f"rgb({c[0]},{c[1]},{c[2]})"  # noqa: E731
+    fig = go.Figure()
+    layers = [
+        ("frame", near, palette.BACKGROUND, 2),
+        ("entry", e.indices, palette.FRAME0, 4),
+        ("affected", e.affected, palette.DYNAMIC, 4),
+    ]
+    for name, idx, colour, size in layers:
+        p = points[idx]
+        fig.add_trace(
+            go.Scattergl(
+                x=p[:, 0],
+                y=p[:, 1],
+                mode="markers",
+                name=f"{name} ({len(idx)})",
+                marker=dict(size=size, color=rgb(colour)),
+            )
+        )
+    fig.add_trace(
+        go.Scatter(
+            x=[cx],
+            y=[cy],
+            mode="markers",
+            name="centroid",
+            marker=dict(symbol="x", size=12, color="black"),
+        )
+    )
+    fig.update_layout(
+        height=560,
+        margin=dict(l=10, r=10, t=30, b=10),
+        title=f"frame {e.frame}, top down",
+        xaxis=dict(range=[cx - half_m, cx + half_m], title="x (m)"),
+        yaxis=dict(range=[cy - half_m, cy + half_m], title="y (m)", scaleanchor="x"),
+    )
+    return fig
+
+
+def _recording(scene: Path, e: ReviewEntry, labels: str | None, cmds: dict) -> None:
+    if not log_available():
+        st.info("`semanticflow log` is not in this install yet; run the command above later")
+        return
+    key = f"review_rrd_{scene}_{e.frame}_{labels}"
+    if st.button("write the Rerun recording of this frame", key="review_write_rrd"):
+        out = Path(tempfile.mkdtemp(prefix="review_")) / f"review_frame_{e.frame}.rrd"
+        cmd = [
+            sys.executable,
+            "-m",
+            "workbench.cli",
+            "log",
+            str(scene),
+            "--frames",
+            f"{e.frame}:{e.frame + 1}",
+            "--save",
+            str(out),
+        ]
+        if labels:
+            cmd[-2:-2] = ["--labels", labels]
+        with st.spinner(f"running {cmds['rerun']}"):
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+        if res.returncode != 0 or not out.is_file():
+            tail = (res.stderr.strip().splitlines() or ["no output"])[-1]
+            st.error(f"semanticflow log failed: {tail}")
+            return
+        st.session_state[key] = (out.name, out.read_bytes())
+    if key in st.session_state:
+        name, data = st.session_state[key]
+        st.download_button(f"download {name}", data, file_name=name, key="review_download")
+
+
+def _drill_down(rep: ReviewReport, scene: Path, labels: str | None) -> None:
+    shown = rep.entries[:200]
+    labels_of = [
+        f"#{r} frame {e.frame} {e.kind} ({e.source}) id {e.object_id}"
+        for r, e in enumerate(shown, start=1)
+    ]
+    pick = st.selectbox(
+        "entry", range(len(shown)), format_func=labels_of.__getitem__, key="review_entry"
+    )
+    e = shown[pick]
+    st.markdown(
+        f"**{e.kind.replace('_', ' ')}** ({e.source}), severity {e.severity:.2f} "
+        f"(badness {e.badness:.2f} × log2(1 + {e.points}))"
+    )
+    st.write(e.reason)
+    cmds = open_commands(scene, e.frame, labels)
+    st.code(f"{cmds['rerun']}\n{cmds['viser']}", language="bash")
+    c1, c2 = st.columns([3, 1])
+    with c1:
+        pts = _points(str(scene), _mtime(str(scene)), e.frame)
+        st.plotly_chart(topdown_figure(pts, e), width="stretch")
+    with c2:
+        st.json({k: v for k, v in e.to_json()["details"].items()})
+        _recording(scene, e, labels, cmds)
+
+
+def render(scene: str | Path | None = None) -> None:
+    st.title("Review the label failures")
+    path = _pick_scene(scene)
+    if path is None:
+        st.info("pick a scene file to review")
+        return
+    if not path.is_file():
+        st.error(f"{path}: no such file")
+        return
+    from semanticflow_core.coarse.labels_file import default_labels_path
+
+    sidecar = default_labels_path(path)
+    sb = st.sidebar
+    labels = sb.text_input(
+        "labels file",
+        str(sidecar) if sidecar.exists() else "",
+        key="review_labels",
+        help="empty: the coarse stage runs in memory",
+    )
+    pred = sb.text_input("predictions file (optional)", "", key="review_pred")
+    frames = sb.text_input("frames (A:B, empty = all)", "", key="review_frames")
+    values = _thresholds()
+    try:
+        cfg = dataclasses.replace(ReviewConfig(), **values)
+    except InputError as e:
+        st.error(f"These thresholds make no sense: {e}")
+        return
+    labels, pred = labels.strip() or None, pred.strip() or None
+    mtimes = (_mtime(str(path)), _mtime(labels), _mtime(pred))
+    try:
+        with st.spinner(f"reviewing {path.name}" + ("" if labels else " (labelling in memory)")):
+            rep = _report(str(path), mtimes, labels, pred, frames.strip(), cfg.to_dict())
+    except InputError as e:
+        st.error(str(e))
+        return
+    with_gt = sum(f.ground_truth for f in rep.frames)
+    st.caption(
+        f"`{path.name}`: {len(rep.frames)} frames ({with_gt} with ground truth), "
+        f"{len(rep.entries)} entries; labels: {rep.labels}; predictions: "
+        f"{rep.pred or 'none'}. Severity = badness × log2(1 + affected points)."
+    )
+    if not rep.entries:
+        st.success("no failures found with these thresholds")
+    else:
+        st.dataframe(entry_rows(rep.entries), hide_index=True, key="review_table")
+        _drill_down(rep, path, labels)
+    st.subheader("frames")
+    st.dataframe(
+        [
+            {
+                "frame": f.frame,
+                "score": round(f.score, 2),
+                "entries": f.entries,
+                "by kind": ", ".join(f"{k} {n}" for k, n in sorted(f.counts.items())),
+                "ground truth": f.ground_truth,
+            }
+            for f in rep.frames
+        ],
+        hide_index=True,
+        key="review_frames_table",
+    )
