@@ -101,3 +101,31 @@ def test_log_available_reads_the_cli(capsys):
         build_parser().parse_args(["log", "--help"])
     capsys.readouterr()
     assert review_page.log_available() == (e.value.code == 0)
+
+
+def _app_without_scene():
+    from workbench.tune.review_page import render
+
+    render()
+
+
+def test_scene_comes_from_the_tune_apps_data_folder(sample, monkeypatch):
+    scene, _, rep = sample
+    monkeypatch.setenv("SEMANTICFLOW_TUNE_DATA", str(scene.parent))  # the app's --data
+    monkeypatch.setattr(review_page, "log_available", lambda: False)
+    at = AppTest.from_function(_app_without_scene, default_timeout=120).run()
+    assert not at.exception
+    if _tune_app_present():
+        assert at.selectbox(key="review_scene").options == [scene.name]
+    else:  # without the tune app: a path typed in
+        at.text_input(key="review_path").set_value(str(scene)).run()
+    assert list(at.dataframe[0].value["reason"]) == [e.reason for e in rep.entries]
+
+
+def _tune_app_present() -> bool:
+    import importlib.util
+
+    return all(
+        importlib.util.find_spec(m) is not None
+        for m in ("workbench.tune.tune_page", "workbench.tune.compute")
+    )
