@@ -14,7 +14,7 @@ from pathlib import Path
 from semanticflow_core import __version__
 from semanticflow_core.errors import InputError
 
-from . import commands, eval_cmd, label, model_cmds
+from . import commands, eval_cmd, label, model_cmds, view_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     eval_cmd.add_parser(sub)
     eval_cmd.add_bench_parser(sub)
     __import__("workbench.review_cmd", fromlist=["add_parser"]).add_parser(sub)
+    view_cmd.add_parser(sub)
 
     d = sub.add_parser("demo", help="the main job on a folder of scenes (used by make demo)")
     d.add_argument("data", type=Path, nargs="?", default=Path("sample_logs"))

@@ -164,7 +164,7 @@ def severity(badness: float, affected: int) -> float:
     return float(np.clip(badness, 0.0, 1.0) * math.log2(1 + max(int(affected), 0)))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compared and hashed by identity
 class ReviewEntry:
     """One failure on one frame.
 

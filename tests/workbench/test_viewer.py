@@ -1,0 +1,212 @@
+"""The Viser viewer: a real server on a free port, driven through its GUI handles."""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from semanticflow_core.coarse.config import ClusterConfig, CoarseConfig
+from semanticflow_core.coarse.window import label_frames
+from semanticflow_core.config import tunables
+from semanticflow_core.data import SceneWriter, open_scene
+from semanticflow_core.errors import InputError
+from semanticflow_core.inspect import load_setup
+from semanticflow_core.sim import LidarConfig, SimConfig, simulate_scene
+from tests.workbench.test_cli import _one_line_error, run
+from workbench import palette
+from workbench.cli import main
+from workbench.viewer import ViewerApp
+from workbench.viewer.controls import control_specs, with_values
+from workbench.viewer.pick import nearest_to_ray
+
+pytest.importorskip("viser")
+
+REPO = Path(__file__).resolve().parents[2]
+CKPT = REPO / "checkpoints" / "tiny.pt"
+FRAME, CONTEXT = 1, 1
+
+
+def coarse(scene_path, cfg, i=FRAME):
+    """Frame i's labels straight from the core, as the viewer should compute them."""
+    return dict(label_frames(open_scene(scene_path), i, i + 2, cfg, CONTEXT))[i]
+
+
+@pytest.fixture(scope="module")
+def sim_scene(tmp_path_factory):
+    """A lighter scene than the shared fixture's (about 11k points a frame): every
+    threshold change re-runs the coarse stage and the model."""
+    path = tmp_path_factory.mktemp("view") / "scene.h5"
+    simulate_scene(SimConfig(frames=3, seed=11, lidar=LidarConfig(azimuth_steps=450)), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def app(sim_scene):
+    a = ViewerApp(sim_scene, load_setup(CKPT), frame=FRAME, context=CONTEXT, port=0)
+    yield a
+    a.close()
+
+
+# ----------------------------------------------------------------- pure parts
+def test_control_specs_come_from_the_field_declarations():
+    specs = {s.key: s for s in control_specs(CoarseConfig())}
+    eps = specs["cluster.eps_m"]
+    doc = {f.name: f.metadata["doc"] for f in dataclasses.fields(ClusterConfig)}
+    # eps has lo=0 open, step 0.05: the slider starts one step above 0.
+    assert (eps.kind, eps.lo, eps.hi, eps.step, eps.widget) == ("float", 0.05, 5.0, 0.05, "slider")
+    assert eps.doc == doc["eps_m"]
+    assert (specs["cluster.min_samples"].lo, specs["cluster.min_samples"].hi) == (1, 200)
+    assert specs["cluster.min_cluster_points"].widget == "number"  # 10000 steps
+    assert specs["cluster.consensus"].widget == "checkbox"
+    for sub in ("ground", "dynamic", "cluster", "ego"):
+        cls = type(getattr(CoarseConfig(), sub))
+        for f in tunables(cls):
+            assert f"{sub}.{f.name}" in specs
+
+
+def test_with_values_rebuilds_nested_configs_and_refuses_nonsense():
+    cfg = with_values(CoarseConfig(), {("cluster", "eps_m"): 0.4, ("dynamic", "d_s"): 0.5})
+    assert cfg.cluster.eps_m == 0.4 and cfg.dynamic.d_s == 0.5
+    assert cfg.ego == CoarseConfig().ego
+    with pytest.raises(InputError, match="min_range_m must be below max_range_m"):
+        with_values(CoarseConfig(), {("dynamic", "max_range_m"): 1.0})
+
+
+def test_nearest_to_ray_prefers_the_front_point_within_the_radius():
+    pts = np.array([[0, 0, 0], [0, 0, 5], [1, 0, 0], [0.05, 0, 3]], np.float32)
+    down = np.array([0.0, 0.0, -1.0])
+    assert nearest_to_ray(pts, [0, 0, 10], down, radius_m=0.1) == 1
+    assert nearest_to_ray(pts, [0, 0, 10], -down, radius_m=0.1) is None  # all behind
+    # Nothing within 5 cm of a slanted ray: the smallest angle (0.01 rad, point 0) wins.
+    slant = np.array([0.01, 0.0, -1.0])
+    assert nearest_to_ray(pts[[0, 2]], [0, 0, 10], slant, radius_m=0.05) == 0
+    assert nearest_to_ray(pts[[2]], [0, 0, 10], slant, radius_m=0.05) is None
+
+
+# -------------------------------------------------------------- the live app
+def test_points_and_instance_colours(app, sim_scene):
+    pc0 = app.handles["pc0"]
+    f0 = open_scene(sim_scene).frame(FRAME)
+    assert pc0.points.dtype == np.float32 and np.array_equal(pc0.points, f0.points)
+    expected = coarse(sim_scene, CoarseConfig())
+    assert np.array_equal(app.state.labels.cluster, expected.cluster)
+    assert np.array_equal(pc0.colors, palette.instance_colours(expected.cluster))
+    psi = app.handles["psi"]
+    assert np.array_equal(psi.points, f0.points[expected.dufo.astype(bool)])
+
+
+def test_layer_toggles_and_colour_by(app):
+    app.toggles["psi"].value = True
+    assert app.handles["psi"].visible
+    app.toggles["psi"].value = False
+    assert app.handles["psi"].visible is False
+    st = app.state
+    options = app.colour_by.options
+    for term in ("chamfer", "dynamic_chamfer", "static", "cluster", "bf", "rigid", "smc", "dom"):
+        assert f"loss: {term}" in options
+    assert {"EPE", "confusion", "GT instance"} <= set(options)
+    app.colour_by.value = "ψ"
+    dyn = st.labels.dufo.astype(bool)
+    cols = app.handles["pc0"].colors
+    assert (cols[dyn] == palette.DYNAMIC).all() and (cols[~dyn] == palette.BACKGROUND).all()
+    app.colour_by.value = "loss: chamfer"
+    assert np.array_equal(app.handles["pc0"].colors, palette.heat(st.losses["chamfer"].per_point))
+    app.colour_by.value = "instance"
+    app.point_size.value = 0.1
+    assert app.handles["pc0"].point_size == pytest.approx(0.1)
+
+
+def test_click_shows_the_nearest_points_values(app):
+    st = app.state
+    pts = st.pair.frame0.points
+    i = int(np.argmax(pts[:, 2]))  # the top-most point: nothing lies above it
+    values = app.pick(pts[i] + np.array([0, 0, 30.0]), [0, 0, -1])
+    assert values["point"] == i and app.selected == i
+    assert values["psi"] == st.labels.dufo[i] and values["cluster"] == st.labels.cluster[i]
+    np.testing.assert_allclose(values["gt_flow"], st.pair.frame0.flow[i], rtol=1e-6)
+    np.testing.assert_allclose(values["pred_flow"], st.prediction.flow[i], rtol=1e-6)
+    for term, view in st.losses.items():
+        np.testing.assert_equal(values[f"loss/{term}"], view.per_point[i])
+    assert f"| cluster | {st.labels.cluster[i]} |" in app.point_panel.content
+    assert app.pick([0, 0, 1000.0], [0, 0, 1]) is None  # a ray into the sky
+
+
+def test_nonsense_threshold_shows_the_error_and_keeps_the_labels(app):
+    before, colours = app.state, app.handles["pc0"].colors.copy()
+    app.controls.handles["dynamic.max_range_m"].value = 1.0  # = min_range_m
+    assert "min_range_m must be below max_range_m" in app.threshold_error.content
+    assert app.state is before and app.cfg.dynamic.max_range_m == 100.0
+    assert np.array_equal(app.handles["pc0"].colors, colours)
+    app.controls.handles["dynamic.max_range_m"].value = 100.0  # valid again: cached
+    assert app.threshold_error.content == "" and app.state is before
+
+
+def test_eps_slider_reruns_the_coarse_stage(app, sim_scene):
+    old = app.state.labels.cluster
+    app.controls.handles["cluster.eps_m"].value = 0.3
+    cfg = dataclasses.replace(CoarseConfig(), cluster=ClusterConfig(eps_m=0.3))
+    assert app.cfg == cfg
+    expected = coarse(sim_scene, cfg).cluster
+    assert not np.array_equal(expected, old)
+    assert np.array_equal(app.state.labels.cluster, expected)
+    assert np.array_equal(app.handles["pc0"].colors, palette.instance_colours(expected))
+    app.reset_button.value = True  # back to the defaults (cached)
+    assert app.cfg == CoarseConfig() and app.controls.handles["cluster.eps_m"].value == 0.8
+
+
+def test_frame_slider_and_play_pause(app, sim_scene):
+    app.frame_slider.value = 0
+    assert app.state.index == 0
+    assert np.array_equal(app.handles["pc0"].points, open_scene(sim_scene).frame(0).points)
+    app.fps.value = 30.0
+    app.toggle_play()
+    deadline = time.time() + 20
+    while app.state.index == 0 and time.time() < deadline:
+        time.sleep(0.05)
+    app.toggle_play()
+    assert not app.playing and app.state.index != 0
+
+
+def test_scene_without_ground_truth_or_poses(sim_scene, tmp_path):
+    bare = tmp_path / "bare.h5"
+    src = open_scene(sim_scene)
+    with SceneWriter(bare) as w:
+        for i in range(3):
+            f = src.frame(i)
+            w.add(dataclasses.replace(
+                f, pose=None, flow=None, flow_valid=None, category=None, instance_id=None
+            ))  # fmt: skip
+    with ViewerApp(bare, frame=0, context=0, port=0) as a:
+        assert "flow_gt" not in a.handles and "error" not in a.handles
+        assert not a.toggles["flow_gt"].visible and not a.toggles["error"].visible
+        assert "GT instance" not in a.colour_by.options
+        assert "no ground truth" in a.status.content and "no poses" in a.status.content
+        assert "estimated" in a.status.content
+        assert np.array_equal(a.handles["pc0"].points, src.frame(0).points)
+    assert not a._player.is_alive()
+
+
+def test_cli_refuses_a_port_in_use(sim_scene):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        _one_line_error(run("view", sim_scene, "--port", port), f"127.0.0.1:{port}", "in use")
+
+
+def test_a_checkpoint_of_another_preset_is_one_line(sim_scene, tmp_path, capsys):
+    # In-process (a subprocess would import torch again): main() prints the one line.
+    args = ["view", str(sim_scene), "--checkpoint", str(CKPT), "--preset", "full", "--port", "0"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"semanticflow: error: {CKPT}: checkpoint is from preset 'tiny', not 'full'"]
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    assert main(["view", str(sim_scene), "--checkpoint", str(junk), "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "junk.pt: not a readable checkpoint" in err[0]

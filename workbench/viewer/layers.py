@@ -1,0 +1,193 @@
+"""What the viewer draws for one frame, as plain arrays (pure; no viser here).
+
+Everything is drawn in frame t's ego coordinates. The points of t+1 are moved there by
+the inverse ego motion (the ground truth's, else the coarse stage's estimate), so static
+structure overlaps; a flow arrow runs from a point p of t to ``inv(ego) · (p + flow)``,
+so it shows the motion relative to the static world (its length is the residual flow's)
+and static points carry no arrows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from semanticflow_core.data.frame import DYNAMIC_SPEED_MPS
+from semanticflow_core.geometry import inv_se3, transform_points
+from semanticflow_core.inspect.state import FrameState
+
+from .. import palette
+
+#: End-point errors at or above this are drawn at the hot end of the colour map (m).
+EPE_VMAX_M = 0.5
+
+#: The point layers and the arrow layers, in the order the GUI lists them.
+CLOUD_LAYERS = ("pc0", "pc1", "ground", "psi", "clusters", "error")
+ARROW_LAYERS = ("flow_pred", "flow_gt")
+LAYER_TITLES = {
+    "pc0": "points of t",
+    "pc1": "points of t+1",
+    "ground": "ground",
+    "psi": "ψ (coarse dynamic)",
+    "clusters": "clusters",
+    "error": "error (EPE)",
+    "flow_pred": "predicted flow",
+    "flow_gt": "ground-truth flow",
+}
+#: Layers that need ground truth, a model, or both.
+NEEDS_GT = {"flow_gt", "error"}
+NEEDS_MODEL = {"flow_pred", "error"}
+
+LOSS_PREFIX = "loss: "
+
+
+@dataclass(frozen=True)
+class Cloud:
+    points: np.ndarray  # (N, 3) float32
+    colours: np.ndarray  # (N, 3) uint8
+
+
+@dataclass(frozen=True)
+class Arrows:
+    segments: np.ndarray  # (M, 2, 3) float32: start, end
+    colours: np.ndarray  # (M, 3) uint8
+    total: int  # arrows before subsampling
+
+
+@dataclass(frozen=True)
+class Layers:
+    clouds: dict[str, Cloud]
+    arrows: dict[str, Arrows]
+    notes: list[str] = field(default_factory=list)
+
+
+def display_ego(state: FrameState) -> tuple[np.ndarray, str]:
+    """(4, 4) ego motion t -> t+1 used for drawing, and where it came from."""
+    if state.pair.ego_motion is not None:
+        return np.asarray(state.pair.ego_motion, np.float64), "ground truth / poses"
+    if state.labels.ego_motion is not None:
+        return np.asarray(state.labels.ego_motion, np.float64), "estimated (coarse ICP)"
+    return np.eye(4), "none (identity)"
+
+
+def colour_options(state: FrameState) -> list[str]:
+    """The colour-by choices this frame supports (ground truth and model ones only when
+    present; every loss term the model's losses return)."""
+    out = ["instance", "raw clusters", "ψ", "ground", "frame"]
+    if state.has_ground_truth:
+        out += ["GT instance", "GT dynamic", "confusion"]
+    if state.prediction is not None:
+        out.append("predicted label")
+        if state.epe is not None:
+            out.append("EPE")
+    out += [LOSS_PREFIX + k for k in state.losses]
+    return out
+
+
+def colours(state: FrameState, by: str) -> np.ndarray:
+    """(N, 3) uint8 colours of the points of t for colour-by choice ``by``."""
+    lab, f0 = state.labels, state.pair.frame0
+    n = f0.num_points
+    flag = lambda m, c: np.where(np.asarray(m, bool)[:, None], c, palette.BACKGROUND)  # noqa: E731
+    if by == "instance":
+        return palette.instance_colours(lab.cluster)
+    if by == "raw clusters":
+        return palette.instance_colours(lab.cluster_raw)
+    if by == "ψ":
+        return flag(lab.dufo, palette.DYNAMIC).astype(np.uint8)
+    if by == "ground":
+        return flag(ground_mask(state), palette.GROUND).astype(np.uint8)
+    if by == "frame":
+        return np.tile(np.array(palette.FRAME0, np.uint8), (n, 1))
+    if by == "GT instance" and state.gt_objects is not None:
+        return palette.instance_colours(state.gt_objects)
+    if by == "GT dynamic" and state.gt_dynamic is not None:
+        return flag(state.gt_dynamic, palette.DYNAMIC).astype(np.uint8)
+    if by == "confusion" and state.confusion is not None:
+        return palette.confusion_colours(state.confusion)
+    if by == "predicted label" and state.prediction is not None:
+        return palette.instance_colours(state.prediction.label)
+    if by == "EPE" and state.epe is not None:
+        return palette.heat(state.epe, vmax=EPE_VMAX_M)
+    if by.startswith(LOSS_PREFIX) and by[len(LOSS_PREFIX) :] in state.losses:
+        return palette.heat(state.losses[by[len(LOSS_PREFIX) :]].per_point)
+    raise ValueError(f"colour-by {by!r} is not available for frame {state.index}")
+
+
+def ground_mask(state: FrameState) -> np.ndarray:
+    """(N,) bool: the ground the coarse stage used, else the scene's mask."""
+    g = np.asarray(state.labels.ground, bool)
+    if not g.any() and state.pair.frame0.ground_mask is not None:
+        return np.asarray(state.pair.frame0.ground_mask, bool)
+    return g
+
+
+def subsample(candidates: np.ndarray, max_count: int) -> np.ndarray:
+    """Indices of the True entries of ``candidates``, at most ``max_count`` of them,
+    evenly spread (deterministic, so a frame's arrows do not flicker on redraw)."""
+    idx = np.flatnonzero(candidates)
+    if len(idx) <= max_count:
+        return idx
+    return idx[np.linspace(0, len(idx) - 1, max_count).round().astype(np.int64)]
+
+
+def flow_arrows(
+    points: np.ndarray,
+    flow: np.ndarray,
+    ego: np.ndarray,
+    mask: np.ndarray,
+    min_length_m: float,
+    max_count: int,
+    colour: tuple[int, int, int],
+) -> Arrows:
+    """Arrows of the points of t whose motion relative to the static world (in frame t)
+    is at least ``min_length_m``, among ``mask``; at most ``max_count`` (module doc)."""
+    end = transform_points(inv_se3(ego), points.astype(np.float64) + flow).astype(np.float32)
+    moving = mask & (np.linalg.norm(end - points, axis=1) >= min_length_m)
+    keep = subsample(moving, max_count)
+    seg = np.stack([points[keep], end[keep]], axis=1).astype(np.float32)
+    return Arrows(seg, np.tile(np.array(colour, np.uint8), (len(keep), 1)), int(moving.sum()))
+
+
+def build_layers(state: FrameState, colour_by: str = "instance", max_arrows: int = 3000) -> Layers:
+    """Every layer's arrays for one frame (layers that lack their data are left out)."""
+    f0, f1 = state.pair.frame0, state.pair.frame1
+    lab = state.labels
+    p0 = f0.points.astype(np.float32)
+    ego, source = display_ego(state)
+    p1 = transform_points(inv_se3(ego), f1.points.astype(np.float64)).astype(np.float32)
+    ground = ground_mask(state)
+    dyn = lab.dufo.astype(bool)
+    clustered = lab.cluster > 0
+    clouds = {
+        "pc0": Cloud(p0, colours(state, colour_by)),
+        "pc1": Cloud(p1, np.tile(np.array(palette.FRAME1, np.uint8), (len(p1), 1))),
+        "ground": Cloud(p0[ground], np.tile(np.array(palette.GROUND, np.uint8), (ground.sum(), 1))),
+        "psi": Cloud(p0[dyn], np.tile(np.array(palette.DYNAMIC, np.uint8), (dyn.sum(), 1))),
+        "clusters": Cloud(p0[clustered], palette.instance_colours(lab.cluster[clustered])),
+    }
+    min_len = DYNAMIC_SPEED_MPS * state.pair.dt_s
+    arrows: dict[str, Arrows] = {}
+    notes = [f"t+1 is placed by the ego motion from {source}"]
+    if state.prediction is not None:
+        every = np.ones(f0.num_points, bool)
+        arrows["flow_pred"] = flow_arrows(
+            p0, state.prediction.flow, ego, every, min_len, max_arrows, palette.PRED_ARROW
+        )
+    else:
+        notes.append("no checkpoint: no predicted flow, labels, losses or EPE")
+    if state.has_ground_truth:
+        valid = f0.valid_flow_mask()
+        arrows["flow_gt"] = flow_arrows(
+            p0, f0.flow, ego, valid, min_len, max_arrows, palette.GT_ARROW
+        )
+        if state.epe is not None:
+            ok = np.isfinite(state.epe)
+            clouds["error"] = Cloud(p0[ok], palette.heat(state.epe[ok], vmax=EPE_VMAX_M))
+    else:
+        notes.append("no ground truth in this scene: ground-truth flow, EPE and confusion hidden")
+    for name, a in arrows.items():
+        if a.total > len(a.segments):
+            notes.append(f"{LAYER_TITLES[name]}: {len(a.segments)} of {a.total} arrows drawn")
+    return Layers(clouds, arrows, notes)
