@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from semanticflow_core.coarse.config import ClusterConfig, CoarseConfig
+from semanticflow_core.coarse.labels_file import open_labels, write_labels
+from semanticflow_core.coarse.pipeline import label_scene
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.config import tunables
 from semanticflow_core.data import SceneWriter, open_scene
@@ -210,3 +212,22 @@ def test_a_checkpoint_of_another_preset_is_one_line(sim_scene, tmp_path, capsys)
     assert main(["view", str(sim_scene), "--checkpoint", str(junk), "--port", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "junk.pt: not a readable checkpoint" in err[0]
+
+
+def test_a_sidecar_is_shown_until_a_threshold_moves(sim_scene, tmp_path):
+    scene = open_scene(sim_scene)
+    cfg = dataclasses.replace(CoarseConfig(), cluster=ClusterConfig(eps_m=0.5))
+    path = tmp_path / "scene.labels.h5"
+    write_labels(path, scene, label_scene(scene, cfg), cfg)
+    side = open_labels(path, scene)
+    with ViewerApp(scene, labels=side, frame=FRAME, context=CONTEXT, port=0) as a:
+        assert a.cfg == cfg  # the sliders start at the sidecar's own config
+        assert a.controls.handles["cluster.eps_m"].value == 0.5
+        assert "sidecar scene.labels.h5" in a.status.content
+        stored = side.frame(FRAME).cluster
+        assert np.array_equal(a.state.labels.cluster, stored)
+        assert np.array_equal(a.handles["pc0"].colors, palette.instance_colours(stored))
+        a.controls.handles["cluster.min_samples"].value = 9  # re-run on demand
+        assert "computed on the fly" in a.status.content and a.cfg.cluster.min_samples == 9
+        a.reset_button.value = True
+        assert "sidecar" in a.status.content and np.array_equal(a.state.labels.cluster, stored)

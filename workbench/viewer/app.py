@@ -71,7 +71,7 @@ class ViewerApp:
             raise InputError("--frame", f"must be in 0..{self.num_frames - 1}, got {frame}")
         self.model, self.labels, self.context = model, labels, context
         self.base_cfg = _sidecar_config(labels) if labels is not None else CoarseConfig()
-        self.cfg = self.base_cfg
+        self.cfg = self._cfg_wanted = self.base_cfg
         self.error: str | None = None
         self.state: FrameState | None = None
         self.selected: int | None = None
@@ -164,7 +164,7 @@ class ViewerApp:
 
     def show_frame(self, i: int) -> None:
         """Compute (or fetch) frame ``i`` under the current thresholds and draw it."""
-        self._update(i, self.cfg)
+        self._update(i, self._cfg_wanted)
 
     def _update(self, i: int, cfg: CoarseConfig) -> bool:
         # Latest wins: a slider dragged in the browser fires many updates; each waits for
@@ -197,6 +197,7 @@ class ViewerApp:
             return
         self.error = None
         self.threshold_error.content = ""
+        self._cfg_wanted = cfg  # a frame change while this computes uses it too
         self._update(int(self.frame_slider.value), cfg)
 
     def reset_thresholds(self) -> None:
