@@ -24,6 +24,7 @@ from workbench import palette
 from workbench.cli import main
 from workbench.viewer import ViewerApp
 from workbench.viewer.controls import control_specs, with_values
+from workbench.viewer.layers import flow_arrows, subsample
 from workbench.viewer.pick import nearest_to_ray
 
 pytest.importorskip("viser")
@@ -231,3 +232,17 @@ def test_a_sidecar_is_shown_until_a_threshold_moves(sim_scene, tmp_path):
         assert "computed on the fly" in a.status.content and a.cfg.cluster.min_samples == 9
         a.reset_button.value = True
         assert "sidecar" in a.status.content and np.array_equal(a.state.labels.cluster, stored)
+
+
+def test_flow_arrows_show_motion_relative_to_the_static_world():
+    # Ego moves 1 m forward: frame t's coordinates map into t+1's by x - 1.
+    ego = np.eye(4)
+    ego[0, 3] = -1.0
+    pts = np.array([[5, 0, 0], [0, 5, 0], [0, 0, 1]], np.float32)
+    flow = np.array([[-1, 0, 0], [-0.5, 0, 0], [-1, 0.01, 0]], np.float32)  # static, moving, 1 cm
+    a = flow_arrows(pts, flow, ego, np.ones(3, bool), 0.05, 10, palette.GT_ARROW)
+    assert a.total == 1
+    np.testing.assert_allclose(a.segments, [[[0, 5, 0], [0.5, 5, 0]]], atol=1e-6)
+    assert (a.colours == palette.GT_ARROW).all()
+    assert list(subsample(np.ones(10, bool), 4)) == [0, 3, 6, 9]
+    assert list(subsample(np.array([0, 1, 1, 0], bool), 4)) == [1, 2]
