@@ -19,6 +19,11 @@ _CHOICES = {
 }
 
 
+def choices(cfg_cls: type[Config], name: str) -> tuple[str, ...] | None:
+    """The allowed values of a string field (the UIs' drop-downs), or None if it has none."""
+    return _CHOICES.get(f"{cfg_cls.__name__}.{name}")
+
+
 def _choice(cfg: Config, name: str) -> None:
     key = f"{type(cfg).__name__}.{name}"
     value = getattr(cfg, name)

@@ -1,0 +1,1 @@
+"""The Streamlit app: tune the coarse-stage thresholds (and review labels)."""

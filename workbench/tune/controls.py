@@ -1,0 +1,143 @@
+"""Streamlit widgets built from a config class's field metadata.
+
+Each threshold is declared once, in ``semanticflow_core/coarse/config.py`` (``param``:
+doc, lo, hi, step); this module turns those declarations into widgets, so a bound
+changed there changes the slider here. A numeric field with both bounds becomes a
+slider (a number box when the range holds more than 1000 steps), a bool a checkbox, a
+string with declared choices a drop-down. Widget keys are ``section.field``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from semanticflow_core.coarse.config import CoarseConfig, choices
+from semanticflow_core.config import Config
+
+#: Sub-configs of CoarseConfig in the order the sidebar shows them.
+SECTIONS = ("dynamic", "cluster", "ego", "ground")
+_MAX_SLIDER_STEPS = 1000
+
+
+@dataclass(frozen=True)
+class Control:
+    """One widget: where its value goes (``section.name``) and how it is bounded."""
+
+    section: str
+    name: str
+    kind: str  # "slider" | "number" | "checkbox" | "select"
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    step: float | None = None
+    is_int: bool = False
+    lo_open: bool = False  # the lower bound itself is invalid (a DBSCAN eps of 0)
+    options: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> str:
+        return f"{self.section}.{self.name}"
+
+    @property
+    def numeric(self) -> bool:
+        return self.kind in ("slider", "number")
+
+    @property
+    def decimals(self) -> int:
+        if self.is_int or not self.step:
+            return 0
+        return max(0, -math.floor(math.log10(self.step) + 1e-9))
+
+    def clean(self, value: Any) -> Any:
+        """A widget value as the field wants it (slider floats drift: 0.15000000000000002)."""
+        if self.is_int:
+            return int(value)
+        if self.kind in ("slider", "number"):
+            return round(float(value), self.decimals + 2)
+        return value
+
+
+def controls(cfg_cls: type[CoarseConfig] = CoarseConfig) -> list[Control]:
+    """The widgets of every sub-config of ``cfg_cls`` in :data:`SECTIONS` order."""
+    hints = typing.get_type_hints(cfg_cls)
+    out = []
+    for section in SECTIONS:
+        sub = hints[section]
+        sub_hints = typing.get_type_hints(sub)
+        for f in dataclasses.fields(sub):
+            c = _control(section, sub, f, sub_hints[f.name])
+            if c is not None:
+                out.append(c)
+    return out
+
+
+def _control(section: str, sub: type[Config], f: dataclasses.Field, hint) -> Control | None:
+    m = f.metadata
+    doc = m.get("doc", "")
+    if hint is bool:
+        return Control(section, f.name, "checkbox", f.default, doc)
+    opts = choices(sub, f.name)
+    if hint is str and opts:
+        return Control(section, f.name, "select", f.default, doc, options=opts)
+    lo, hi = m.get("lo"), m.get("hi")
+    if hint in (int, float) and lo is not None and hi is not None:
+        is_int = hint is int
+        step = m.get("step") or (1 if is_int else (hi - lo) / 100)
+        kind = "slider" if (hi - lo) / step <= _MAX_SLIDER_STEPS else "number"
+        lo_open = bool(m.get("lo_open"))
+        return Control(section, f.name, kind, f.default, doc, lo, hi, step, is_int, lo_open)
+    return None  # no bounds declared: not tunable here (still saved as part of the config)
+
+
+def values_of(cfg: CoarseConfig, ctrls: list[Control]) -> dict[str, Any]:
+    """``section.name`` -> value of ``cfg``, for filling the widgets."""
+    return {c.key: getattr(getattr(cfg, c.section), c.name) for c in ctrls}
+
+
+def config_from_values(values: dict[str, Any], ctrls: list[Control], base: CoarseConfig):
+    """``base`` with every control's value (raises InputError for a nonsense combination)."""
+    data = base.to_dict()
+    for c in ctrls:
+        if c.key in values:
+            data[c.section][c.name] = c.clean(values[c.key])
+    return CoarseConfig.from_dict(data, source="the thresholds")
+
+
+def sweep_values(c: Control, n: int) -> list:
+    """``n`` values spread evenly over the control's bounds, on its step grid (an open lower
+    bound starts one step in; ints are unique, so there may be fewer than ``n``)."""
+    if not c.numeric:
+        raise ValueError(f"{c.key} is not numeric")
+    lo = c.lo + c.step if c.lo_open else c.lo
+    raw = np.linspace(lo, c.hi, max(n, 2))
+    snapped = lo + np.round((raw - lo) / c.step) * c.step
+    vals = [c.clean(v) for v in np.clip(snapped, lo, c.hi)]
+    return list(dict.fromkeys(vals))
+
+
+def widget(where, c: Control) -> Any:
+    """Draw ``c`` into ``where`` (``st`` or a container). Its value lives in session state
+    under ``c.key``, which the page fills before drawing (so presets can set it)."""
+    label = c.name
+    if c.kind == "checkbox":
+        return where.checkbox(label, key=c.key, help=c.doc)
+    if c.kind == "select":
+        return where.selectbox(label, c.options, key=c.key, help=c.doc)
+    if c.is_int:
+        lo, hi, step, fmt = int(c.lo), int(c.hi), int(c.step), None
+    else:
+        lo, hi, step, fmt = float(c.lo), float(c.hi), float(c.step), f"%.{c.decimals}f"
+    if c.kind == "slider":
+        return where.slider(
+            label, min_value=lo, max_value=hi, step=step, format=fmt, key=c.key, help=c.doc
+        )
+    return where.number_input(
+        label, min_value=lo, max_value=hi, step=step, format=fmt, key=c.key, help=c.doc
+    )
