@@ -14,7 +14,7 @@ from pathlib import Path
 from semanticflow_core import __version__
 from semanticflow_core.errors import InputError
 
-from . import commands, eval_cmd, label, model_cmds, tune_cmd, view_cmd
+from . import commands, eval_cmd, label, log_cmd, model_cmds, tune_cmd, view_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,9 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     model_cmds.add_parsers(sub)
     eval_cmd.add_parser(sub)
     eval_cmd.add_bench_parser(sub)
-    tune_cmd.add_parser(sub)
     __import__("workbench.review_cmd", fromlist=["add_parser"]).add_parser(sub)
+    tune_cmd.add_parser(sub)
     view_cmd.add_parser(sub)
+    log_cmd.add_parser(sub)
 
     d = sub.add_parser("demo", help="the main job on a folder of scenes (used by make demo)")
     d.add_argument("data", type=Path, nargs="?", default=Path("sample_logs"))

@@ -168,6 +168,7 @@ def demo(args: argparse.Namespace) -> int:
     from semanticflow_core.coarse.report import quality_report
 
     from .label import format_report, label_one
+    from .log_cmd import record
     from .plots import topdown_png
 
     scenes = sorted(Path(args.data).glob("*.h5")) if Path(args.data).is_dir() else []
@@ -193,6 +194,11 @@ def demo(args: argparse.Namespace) -> int:
         if args.checkpoint is not None:
             print("\n" + flow_table(path, args.checkpoint))
         print()
+    rrds = [str(Path(args.out) / f"{p.stem}.rrd") for p in scenes]
+    for path, rrd in zip(scenes, rrds, strict=True):
+        ckpt = ["--checkpoint", str(args.checkpoint)] if args.checkpoint else []
+        record([str(path), "--save", rrd, *ckpt])
+    print(f"\nstep through every stage in Rerun: rerun {' '.join(rrds)}")
     return 0
 
 

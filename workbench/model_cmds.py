@@ -25,6 +25,17 @@ def add_parsers(sub) -> None:
     t.add_argument("--steps", type=int, help="override the preset's number of steps")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--device", help="cpu, cuda, cuda:1 ... (default: cuda when present)")
+    t.add_argument(
+        "--rerun",
+        nargs="?",
+        const="",
+        metavar="SINK",
+        help="live view in Rerun: loss curves, and a validation frame's predictions every "
+        "--rerun-every steps; SINK: nothing (spawn a viewer), OUT.rrd, or a rerun+http:// URL",
+    )
+    t.add_argument("--rerun-every", type=int, default=50, help="steps between predictions")
+    t.add_argument("--rerun-val", type=Path, help="validation scene (default: the first one)")
+    t.add_argument("--rerun-frame", type=int, help="validation frame (default: the middle)")
     t.set_defaults(func=train)
 
     i = sub.add_parser("infer", help="predict flow and labels for a scene")
@@ -64,6 +75,7 @@ def train(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     quiet = int(os.environ.get("RANK", "0")) != 0
+    live = None if quiet or args.rerun is None else _live_view(args, cfg)
     bar = None if quiet else tqdm(total=cfg.steps, desc=f"train {cfg.preset}", unit="step")
 
     def progress(step: int, total: int, logs: dict) -> None:
@@ -74,6 +86,11 @@ def train(args: argparse.Namespace) -> int:
                 refresh=True,
             )
 
+    def both(step: int, total: int, logs: dict) -> None:
+        progress(step, total, logs)
+        if live is not None:
+            live.progress(step, total, logs)
+
     try:
         res = run(
             cfg,
@@ -81,18 +98,40 @@ def train(args: argparse.Namespace) -> int:
             args.out,
             resume=args.resume,
             device=args.device,
-            progress=progress,
+            progress=both,
             message=None if quiet else tqdm.write,
+            on_step=None if live is None else live.on_step,
         )
     finally:
         if bar is not None:
             bar.close()
+        if live is not None:
+            live.rec.flush()
+            live.rec.disconnect()
     if not quiet:
         print(
             f"run {res.run_dir}: {res.steps} steps, final loss {res.final_loss:.4f}"
             + ("" if res.ddp_identical is None else f", ranks identical: {res.ddp_identical}")
         )
     return 0
+
+
+def _live_view(args: argparse.Namespace, cfg: TrainConfig):
+    from semanticflow_core.data.scene import Scene
+    from semanticflow_core.train.data import scene_files
+
+    from .rerun_log.live import LiveView, open_live_stream
+
+    val = args.rerun_val or scene_files(args.data)[0]
+    with Scene(val) as s:
+        frame = args.rerun_frame if args.rerun_frame is not None else s.num_pairs // 2
+    device = args.device or "cpu"
+    rec = open_live_stream(args.rerun or None)
+    try:
+        return LiveView(rec, cfg, val, frame, args.rerun_every, device)
+    except BaseException:
+        rec.disconnect()
+        raise
 
 
 def infer(args: argparse.Namespace) -> int:

@@ -9,12 +9,17 @@ from semanticflow_core.inspect.state import CONFUSION_NAMES, FN, FP, TN, TP, UNS
 
 BACKGROUND = (120, 120, 120)  # points in no instance / static
 GROUND = (92, 84, 70)
-FRAME0 = (80, 160, 255)  # points of t
+FRAME0 = (105, 125, 160)  # points of t: a quiet blue-grey, so instances and arrows stand out
 FRAME1 = (255, 170, 60)  # points of t+1
 DYNAMIC = (235, 40, 40)
-PRED_ARROW = (255, 60, 200)
-GT_ARROW = (40, 220, 120)
+PRED_ARROW = (255, 255, 255)  # white: no instance colour is white
+GT_ARROW = (0, 255, 140)
 NAN = (45, 45, 45)
+TRAJECTORY = (255, 200, 0)
+# ψ by source (the ids of workbench.rerun_log.layers.PSI_NAMES): DUFOMap red, ratio test
+# yellow, both deep red, the cluster vote purple, a labels file (no source) red.
+DYNAMIC_SOURCES = {1: (235, 40, 40), 2: (250, 210, 0), 3: (150, 0, 0), 4: (170, 80, 255),
+                   5: DYNAMIC}  # fmt: skip
 
 CONFUSION_COLOURS = {
     TN: (150, 150, 150),

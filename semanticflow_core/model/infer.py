@@ -67,6 +67,7 @@ def predict_pair(
     em = ego_motion if ego_motion is not None else pair.ego_motion
     if em is None:
         em = icp_ego_motion(f0.points, f1.points, EgoConfig()).transform
+    em = np.array(em, np.float64)  # a writable copy: torch warns on read-only arrays
     keep0 = np.ones(f0.num_points, bool)
     keep1 = np.ones(f1.num_points, bool)
     if remove_ground:

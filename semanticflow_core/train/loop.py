@@ -77,8 +77,14 @@ def train(
     device: str | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
     message: Callable[[str], None] | None = None,
+    on_step: Callable[[int, SemanticFlowNet], None] | None = None,
 ) -> TrainResult:
-    """Train per ``cfg`` on the scenes in ``data`` into ``run_dir``."""
+    """Train per ``cfg`` on the scenes in ``data`` into ``run_dir``.
+
+    ``progress(step, steps, logs)`` gets every step's loss terms; ``on_step(step, model)``
+    (rank 0 only) may look at the model after the step, e.g. a live view predicting a
+    validation frame; it must leave the model as it found it.
+    """
     rank, world = _dist()
     device = device or (
         f"cuda:{rank % torch.cuda.device_count()}" if torch.cuda.is_available() else "cpu"
@@ -160,6 +166,8 @@ def train(
                 save_checkpoint(last, cfg, step + 1, model, opt)
         if progress:
             progress(step + 1, cfg.steps, logs)
+        if on_step and rank == 0:
+            on_step(step + 1, model)
 
     identical = _ranks_agree(model) if world > 1 else None
     if rank == 0:

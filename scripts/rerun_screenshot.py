@@ -1,0 +1,92 @@
+"""Screenshot a recording in Rerun's web viewer (for docs/): Xvfb + Chromium + ImageMagick.
+
+    python scripts/rerun_screenshot.py demo.rrd docs/rerun.png [--wait 75]
+
+Needs Debian's xvfb, chromium and imagemagick. The viewer is the web viewer that
+rerun-sdk ships (``rerun --serve-web``), reading the file over HTTP; Chromium renders
+it with SwiftShader, in a real (virtual) window, because headless screenshots are taken
+before the viewer's WebAssembly has loaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import http.server
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Cors(http.server.SimpleHTTPRequestHandler):
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, *args) -> None:
+        pass
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rrd", type=Path)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--wait", type=float, default=75.0, help="seconds before the capture")
+    ap.add_argument("--size", default="1600,1000")
+    args = ap.parse_args()
+    for tool in ("Xvfb", "chromium", "import"):
+        if shutil.which(tool) is None:
+            sys.exit(
+                f"rerun_screenshot: {tool} not found (apt-get install xvfb chromium imagemagick)"
+            )
+    rerun = Path(sys.executable).with_name("rerun")
+    w, h = args.size.split(",")
+    display = f":{free_port() % 400 + 100}"
+    web, files = free_port(), free_port()
+    server = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", files), functools.partial(_Cors, directory=str(args.rrd.parent.resolve()))
+    )
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    procs = []
+    try:
+        procs.append(subprocess.Popen(["Xvfb", display, "-screen", "0", f"{w}x{h}x24"]))
+        procs.append(subprocess.Popen(
+            [str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(free_port())],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        ))  # fmt: skip
+        time.sleep(4)
+        url = f"http://127.0.0.1:{web}/?url=http://127.0.0.1:{files}/{args.rrd.name}"
+        profile = tempfile.mkdtemp()
+        procs.append(subprocess.Popen(
+            ["chromium", "--no-sandbox", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={profile}", f"--window-size={w},{h}", "--window-position=0,0",
+             "--kiosk", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", url],
+            env={"DISPLAY": display, "PATH": "/usr/bin:/bin"},
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        ))  # fmt: skip
+        time.sleep(args.wait)
+        subprocess.run(
+            ["import", "-display", display, "-window", "root", str(args.out)], check=True
+        )
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        server.shutdown()
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""``semanticflow log``: the recording read back (rerun.chunk.RrdReader) holds the entity
+tree of DESIGN.md, on its timelines, with the values the pipeline computed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from semanticflow_core.coarse.config import CoarseConfig
+from semanticflow_core.data import open_scene
+from semanticflow_core.geometry import inv_se3, transform_points
+from semanticflow_core.inspect import inspect_scene, load_setup
+from semanticflow_core.model.infer import predict_pair
+from tests.workbench.test_cli import _one_line_error, run
+from workbench import palette
+from workbench.log_cmd import record
+from workbench.rerun_log import entities as E
+from workbench.rerun_log.config import LogConfig
+from workbench.rerun_log.layers import arrow_selection, arrow_vectors
+from workbench.rerun_log.readback import read_recording
+
+REPO = Path(__file__).resolve().parents[2]
+SCENE = REPO / "sample_logs" / "scene_000.h5"
+CKPT = REPO / "checkpoints" / "tiny.pt"
+FRAMES = (2, 3)
+ARGS = ["--frames", "2:4", "--context", "1"]
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    """A recording of frames 2-3 with the shipped model, and the states it was made of."""
+    out = tmp_path_factory.mktemp("rrd") / "a.rrd"
+    assert record([str(SCENE), *ARGS, "--checkpoint", str(CKPT), "--save", str(out)]) == 0
+    with open_scene(SCENE) as scene:
+        states = list(
+            inspect_scene(scene, range(2, 4), CoarseConfig(), load_setup(CKPT), context=1)
+        )
+    return read_recording(out), states, out
+
+
+def _rgba(c: tuple[int, int, int]) -> int:
+    return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | 255
+
+
+def test_entity_tree_of_the_design_exists(logged):
+    rec, states, _ = logged
+    terms = sorted(states[0].losses)
+    assert terms == sorted(
+        ["chamfer", "dynamic_chamfer", "static", "cluster", "bf", "rigid", "smc", "dom"]
+    )
+    want = {
+        "world", "world/ego", "world/ego/lidar/pc0", "world/ego/lidar/pc1",
+        "world/ego/lidar/ground", "world/ego/coarse/dynamic", "world/ego/coarse/clusters_raw",
+        "world/ego/coarse/clusters", "world/ego/model/gru/flow", "world/ego/model/gru/labels",
+        "world/ego/flow/pred", "world/ego/flow/gt", "world/ego/flow/epe",
+        "world/ego/instances/pred", "world/ego/instances/gt", "docs/frame",
+        *(f"world/ego/loss/{t}" for t in terms), *(f"metrics/loss/{t}" for t in terms),
+        *(f"metrics/flow/{k}" for k in ("bs", "fs", "fd", "three_way")),
+        *(f"metrics/seg/{k}" for k in ("ap", "pq", "f1", "precision", "recall", "miou", "ri")),
+    }  # fmt: skip
+    assert want <= rec.entities, want - rec.entities
+    assert rec.static["world"]["ViewCoordinates:xyz"] is not None
+
+
+def test_timelines(logged):
+    rec, states, _ = logged
+    for i, st in zip(FRAMES, states, strict=True):
+        row = rec.one(E.PC0, frame=i)
+        assert row.times == {
+            "frame": i,
+            "sensor_time": st.timestamp_ns,
+            "gru_iter": E.GRU_ITER_STRIDE * i,
+        }
+        k = [r.times["gru_iter"] for r in rec.at(E.GRU_FLOW, frame=i)]
+        assert k == [E.GRU_ITER_STRIDE * i + j for j in (1, 2, 3, 4)]  # the tiny preset's K = 4
+    assert {r.times["frame"] for r in rec.rows[E.PC0]} == set(FRAMES)
+
+
+def test_points_and_pose(logged):
+    rec, states, _ = logged
+    for i, st in zip(FRAMES, states, strict=True):
+        f0, f1 = st.pair.frame0, st.pair.frame1
+        pc0 = rec.one(E.PC0, frame=i).array("Points3D:positions")
+        assert pc0.shape == (f0.num_points, 3)
+        np.testing.assert_array_equal(pc0, f0.points)
+        # t+1 is drawn in t's coordinates: moved back by the ego motion.
+        pc1 = rec.one(E.PC1, frame=i).array("Points3D:positions")
+        back = transform_points(inv_se3(st.pair.ego_motion), f1.points)
+        np.testing.assert_allclose(pc1, back, atol=1e-4)
+        ground = rec.one(E.GROUND, frame=i).array("Points3D:positions")
+        assert len(ground) == int(st.labels.ground.sum())
+        tr = rec.one(E.EGO, frame=i)
+        np.testing.assert_allclose(tr.array("Transform3D:translation")[0], f0.pose[:3, 3])
+
+
+def test_predicted_flow_equals_the_models_output(logged):
+    """The arrows are the flow of a fresh forward pass, at the documented subsample."""
+    rec, states, _ = logged
+    setup = load_setup(CKPT)
+    cfg = LogConfig()
+    for i, st in zip(FRAMES, states, strict=True):
+        pred = predict_pair(
+            setup.model, st.pair, setup.crop_m, setup.remove_ground,
+            ego_motion=st.labels.ego_motion,
+        )  # fmt: skip
+        pts = st.pair.frame0.points
+        v = arrow_vectors(pts, pred.flow, pred.ego_motion, cfg)
+        sel = arrow_selection(v, cfg)
+        assert len(sel) > 10
+        row = rec.one(E.FLOW_PRED, frame=i)
+        np.testing.assert_allclose(row.array("Arrows3D:vectors"), v[sel], atol=1e-5)
+        np.testing.assert_array_equal(row.array("Arrows3D:origins"), pts[sel])
+        # 'motion' arrows undo the ego motion: applying it gives back pc0 + flow.
+        moved = transform_points(pred.ego_motion, pts[sel] + v[sel])
+        np.testing.assert_allclose(moved, pts[sel] + pred.flow[sel], atol=1e-3)
+        # The last GRU iteration is the final flow.
+        last = rec.at(E.GRU_FLOW, frame=i)[-1].array("Arrows3D:vectors")
+        np.testing.assert_allclose(last, v[sel], atol=1e-5)
+        labels = rec.one(E.INSTANCES_PRED, frame=i).array("Points3D:class_ids")
+        np.testing.assert_array_equal(labels, pred.label[pred.label > 0])
+
+
+def test_coarse_layers_and_annotation_contexts(logged):
+    rec, states, _ = logged
+    for i, st in zip(FRAMES, states, strict=True):
+        ids = rec.one(E.CLUSTERS, frame=i).array("Points3D:class_ids")
+        np.testing.assert_array_equal(ids, st.labels.cluster[st.labels.cluster > 0])
+        raw = rec.one(E.CLUSTERS_RAW, frame=i).array("Points3D:class_ids")
+        np.testing.assert_array_equal(raw, st.labels.cluster_raw[st.labels.cluster_raw > 0])
+        psi = rec.one(E.DYNAMIC, frame=i).array("Points3D:positions")
+        assert len(psi) == int(st.labels.dufo.sum())
+        ctx = rec.one(E.COARSE, frame=i).components["AnnotationContext:context"][0]
+        colours = {c["class_id"]: c["class_description"]["info"]["color"] for c in ctx}
+        for k in np.unique(ids):
+            assert colours[int(k)] == _rgba(palette.instance_colour(int(k)))
+        res = rec.one(E.ICP_RESIDUALS, frame=i)
+        icp = st.trace.stage("coarse/ego", st.timestamp_ns)
+        np.testing.assert_allclose(res.array("residual"), icp["residual"], rtol=1e-6)
+
+
+def test_errors_losses_and_metrics(logged):
+    rec, states, _ = logged
+    for i, st in zip(FRAMES, states, strict=True):
+        epe = rec.one(E.FLOW_EPE, frame=i)
+        scored = st.confusion != 4
+        ok = np.isfinite(st.epe) & scored
+        np.testing.assert_allclose(epe.array("epe_m"), st.epe[ok], rtol=1e-6)
+        conf = rec.one(E.FLOW_CONFUSION, frame=i).array("Points3D:class_ids")
+        np.testing.assert_array_equal(conf, st.confusion[scored])
+        for term, view in st.losses.items():
+            heat = rec.one(E.loss_points(term), frame=i)
+            counted = np.isfinite(view.per_point)
+            assert len(heat.array("Points3D:positions")) == int(counted.sum()) > 0
+            np.testing.assert_allclose(heat.array(term), view.per_point[counted], rtol=1e-6)
+            value = rec.one(f"metrics/loss/{term}", frame=i).array("Scalars:scalars")[0]
+            assert value == pytest.approx(view.value, rel=1e-6)
+        for key in ("flow/three_way", "flow/fd", "seg/pq", "coarse/psi_iou"):
+            got = rec.one(f"metrics/{key}", frame=i).array("Scalars:scalars")[0]
+            assert got == pytest.approx(st.metrics[key], rel=1e-9)
+        doc = rec.one(E.DOC, frame=i).components["TextDocument:text"]
+        assert f"## Frame {i}" in str(doc) and "three_way" in str(doc)
+
+
+def test_without_checkpoint_logs_data_and_coarse_only(tmp_path):
+    out = tmp_path / "c.rrd"
+    assert record([str(SCENE), "--frames", "3", "--context", "1", "--save", str(out)]) == 0
+    rec = read_recording(out)
+    assert {E.PC0, E.CLUSTERS, E.DYNAMIC, E.FLOW_GT, E.INSTANCES_GT} <= rec.entities
+    model = {e for e in rec.entities if "/model/" in e or "/loss/" in e or e == E.FLOW_PRED}
+    assert model == set()
+    assert "metrics/coarse/psi_iou" in rec.entities and "metrics/flow/three_way" not in rec.entities
+    assert "No checkpoint" in str(rec.one(E.DOC, frame=3).components["TextDocument:text"])
+
+
+def _without_ground_truth(src: Path, dst: Path, frames: int = 4) -> Path:
+    with h5py.File(src) as f, h5py.File(dst, "w") as g:
+        for key in sorted(f.keys(), key=int)[:frames]:
+            for name in ("lidar", "ground_mask", "pose"):
+                g.create_dataset(f"{key}/{name}", data=f[key][name][()])
+    return dst
+
+
+def test_without_ground_truth_logs_what_needs_none(tmp_path):
+    scene = _without_ground_truth(SCENE, tmp_path / "nogt.h5")
+    out = tmp_path / "n.rrd"
+    argv = [str(scene), "--frames", "1:3", "--context", "1", "--checkpoint", str(CKPT)]
+    assert record([*argv, "--save", str(out)]) == 0
+    rec = read_recording(out)
+    assert {E.PC0, E.CLUSTERS, E.FLOW_PRED, E.GRU_FLOW, "world/ego/loss/chamfer"} <= rec.entities
+    gt = {E.FLOW_GT, E.FLOW_EPE, E.FLOW_CONFUSION, E.INSTANCES_GT, "metrics/flow/three_way"}
+    assert gt & set(rec.rows) == set()  # (the confusion's static legend is there anyway)
+    assert "No ground truth" in str(rec.one(E.DOC, frame=1).components["TextDocument:text"])
+
+
+def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
+    out = tmp_path / "x.rrd"
+    _one_line_error(run("log", tmp_path / "missing.h5", "--save", out), "no such file")
+    _one_line_error(run("log", SCENE, "--frames", "40:50", "--save", out), "selects no frames")
+    _one_line_error(run("log", SCENE, "--frames", "a:b", "--save", out), "not a frame range")
+    _one_line_error(
+        run("log", SCENE, "--checkpoint", CKPT, "--preset", "paper", "--save", out), "preset"
+    )
+    _one_line_error(run("log", SCENE, "--save", tmp_path / "no" / "x.rrd"), "does not exist")
+    assert list(tmp_path.iterdir()) == []

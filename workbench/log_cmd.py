@@ -1,0 +1,111 @@
+"""``semanticflow log``: step through a scene and log every stage to Rerun."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from .commands import _Bar
+from .label import resolve_config
+from .rerun_log.config import LogConfig
+
+
+def add_parser(sub) -> None:
+    from .rerun_log.setup import add_args
+
+    p = sub.add_parser(
+        "log",
+        help="log a scene's stages (data, coarse, model, losses, metrics) to Rerun",
+        description="Runs the coarse stage (and the model with --checkpoint) over the frames "
+        "with a Trace and logs everything to Rerun: --save OUT.rrd, --spawn, --serve or "
+        "--connect.",
+    )
+    p.add_argument("scene", type=Path)
+    p.add_argument("--checkpoint", type=Path, help="a trained model: log its flow, GRU "
+                   "iterations, instances and loss heatmaps")  # fmt: skip
+    p.add_argument("--preset", help="refuse a checkpoint from another preset")
+    p.add_argument("--labels", type=Path, help="read the pseudo-labels from this sidecar "
+                   "instead of computing them (no ψ sources or ICP residuals then)")  # fmt: skip
+    p.add_argument("--frames", help="A:B, the frames to log (default: all)")
+    p.add_argument("--config", type=Path, help="a CoarseConfig as JSON")
+    p.add_argument("--context", type=int, default=3, help="frames labelled on each side of "
+                   "the range for DUFOMap and consensus (default 3)")  # fmt: skip
+    p.add_argument("--arrow-every", type=int, help="draw every n-th flow arrow (default 10)")
+    p.add_argument("--arrows", choices=("motion", "raw"), help="motion (ego removed, the "
+                   "default) or raw flow")  # fmt: skip
+    p.add_argument("--no-gru", action="store_true", help="skip the GRU iterations")
+    p.add_argument("--no-losses", action="store_true", help="skip the loss heatmaps")
+    p.add_argument("--device", default="cpu")
+    add_args(p)
+    p.set_defaults(func=run, preset_coarse=None)
+
+
+def log_config(args: argparse.Namespace) -> LogConfig:
+    over = {}
+    if args.arrow_every is not None:
+        over["arrow_every"] = args.arrow_every
+    if args.arrows:
+        over["arrows"] = args.arrows
+    if args.no_gru:
+        over["gru"] = False
+    if args.no_losses:
+        over["losses"] = False
+    return dataclasses.replace(LogConfig(), **over)
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here: torch and the model would slow every other command's start.
+    from semanticflow_core.coarse.labels_file import open_labels
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.data.scene_range import parse_frames
+    from semanticflow_core.inspect import inspect_scene, load_setup
+
+    from .rerun_log.blueprint import default_blueprint
+    from .rerun_log.logger import FrameLogger, log_static
+    from .rerun_log.setup import check_sink, close_stream, open_stream
+
+    check_sink(args)
+    cfg = log_config(args)
+    coarse = resolve_config(argparse.Namespace(config=args.config, preset=args.preset_coarse))
+    with open_scene(args.scene) as scene:
+        # Everything that can be wrong with the inputs is found before a file is opened.
+        frames = parse_frames(args.frames, len(scene))
+        labels = open_labels(args.labels, scene) if args.labels else None
+        model = load_setup(args.checkpoint, args.device, args.preset) if args.checkpoint else None
+        configs = {"coarse": coarse.to_dict(), "log": cfg.to_dict()}
+        if labels is not None:
+            configs["coarse (labels file)"] = labels.attrs.get("config", {})
+        if args.checkpoint:
+            configs["checkpoint"] = {"path": str(args.checkpoint), "crop_m": model.crop_m,
+                                     "remove_ground": model.remove_ground}  # fmt: skip
+        states = inspect_scene(
+            scene, frames, coarse, model, labels, args.context, progress=_Bar("log")
+        )
+        first = next(states)  # validates the range before a recording is opened
+        rec = open_stream(args, default_blueprint())
+        ok = False
+        try:
+            log_static(rec, configs)
+            logger = FrameLogger(rec, cfg)
+            logger.log(first)
+            count = 1
+            for state in states:
+                logger.log(state)
+                count += 1
+            ok = True
+        finally:
+            close_stream(rec, args, ok)
+    where = f"wrote {args.save}" if args.save else "logged"
+    print(f"semanticflow: {where}: {count} frames of {args.scene.name}")
+    if args.save:
+        print(f"open it with: rerun {args.save}")
+    return 0
+
+
+def record(argv: list[str]) -> int:
+    """``semanticflow log`` from inside another command (``demo``), same flags."""
+    p = argparse.ArgumentParser(prog="semanticflow")
+    add_parser(p.add_subparsers())
+    args = p.parse_args(["log", *argv])
+    return args.func(args)

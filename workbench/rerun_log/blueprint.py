@@ -1,0 +1,81 @@
+"""The default Rerun blueprint: the scene in 3D with the layers a developer starts from,
+error and loss views one tab away, time series of losses and metrics, the frame's
+document and the selection panel (hovering a point shows its ψ ratio, EPE or loss)."""
+
+from __future__ import annotations
+
+from . import entities as E
+
+# Visible when the recording opens; every other layer is one click away in the tree.
+SCENE_LAYERS = (E.PC0, E.CLUSTERS, E.FLOW_PRED, E.FLOW_GT, E.TRAJECTORY)
+HIDDEN_IN_SCENE = (
+    E.PC1, E.GROUND, E.DYNAMIC, E.CLUSTERS_RAW, E.ICP_RESIDUALS, E.GRU, E.FLOW_EPE,
+    E.FLOW_CONFUSION, E.INSTANCES, E.LOSS,
+)  # fmt: skip
+
+
+def _eye(rrb):
+    # Behind and above the car, following it: the street ahead fills the view.
+    return rrb.EyeControls3D(
+        position=(-22.0, -12.0, 18.0), look_target=(10.0, 2.0, 0.0), eye_up=(0.0, 0.0, 1.0),
+        tracking_entity=E.EGO,
+    )  # fmt: skip
+
+
+def default_blueprint():
+    from .setup import import_rerun
+
+    import_rerun()
+    import rerun.blueprint as rrb
+
+    hidden = {p: rrb.EntityBehavior(visible=False) for p in HIDDEN_IN_SCENE}
+    scene = rrb.Spatial3DView(
+        name="Scene", origin=E.WORLD, overrides=hidden, eye_controls=_eye(rrb),
+        background=(18, 18, 24),
+    )  # fmt: skip
+    errors = rrb.Spatial3DView(
+        name="Errors",
+        origin=E.WORLD,
+        contents=[f"+ {E.FLOW_EPE}", f"+ {E.FLOW_CONFUSION}", f"+ {E.INSTANCES}/**",
+                  f"+ {E.EGO}", f"+ {E.TRAJECTORY}"],
+        overrides={E.FLOW_CONFUSION: rrb.EntityBehavior(visible=False),
+                   E.INSTANCES: rrb.EntityBehavior(visible=False)},
+        eye_controls=_eye(rrb),
+        background=(18, 18, 24),
+    )  # fmt: skip
+    losses = rrb.Spatial3DView(
+        name="Losses",
+        origin=E.WORLD,
+        contents=[f"+ {E.LOSS}/**", f"+ {E.EGO}"],
+        eye_controls=_eye(rrb),
+        background=(18, 18, 24),
+    )  # fmt: skip
+    gru = rrb.Spatial3DView(
+        name="GRU iterations",
+        origin=E.WORLD,
+        contents=[f"+ {E.GRU}/**", f"+ {E.PC0}", f"+ {E.EGO}"],
+        eye_controls=_eye(rrb),
+        background=(18, 18, 24),
+    )  # fmt: skip
+    series = rrb.Vertical(
+        rrb.TimeSeriesView(name="Losses", origin=f"{E.METRICS}/loss"),
+        rrb.TimeSeriesView(
+            name="Flow EPE (m)",
+            origin=f"{E.METRICS}/flow",
+            contents=["+ $origin/**", "- $origin/bucket/**"],
+        ),
+        rrb.TimeSeriesView(name="Segmentation", origin=f"{E.METRICS}/seg"),
+        rrb.TimeSeriesView(name="Pseudo-labels", origin=f"{E.METRICS}/coarse"),
+        rrb.Tabs(
+            rrb.TextDocumentView(name="Frame", origin=E.DOC),
+            rrb.TextDocumentView(name="Config", origin=E.CONFIG_DOC),
+            rrb.TimeSeriesView(name="Bucketed EPE", origin=f"{E.METRICS}/flow/bucket"),
+        ),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Tabs(scene, errors, losses, gru), series, column_shares=[3, 1]),
+        rrb.SelectionPanel(expanded=True),
+        rrb.TimePanel(state="collapsed", timeline=E.FRAME, fps=2.0),
+        rrb.BlueprintPanel(expanded=False),
+        collapse_panels=False,
+    )

@@ -1,0 +1,97 @@
+"""Pure array preparation for the Rerun layers (no rerun import): which points, where,
+and which arrows, so tests can recompute exactly what the logger sent."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from semanticflow_core.geometry import inv_se3, transform_points
+from semanticflow_core.inspect import FrameState
+from semanticflow_core.inspect.state import UNSCORED
+
+from .config import LogConfig
+
+# ψ's sources: the class ids of world/ego/coarse/dynamic.
+PSI_DUFOMAP, PSI_RATIO, PSI_BOTH, PSI_VOTE, PSI_FILE = 1, 2, 3, 4, 5
+PSI_NAMES = {
+    PSI_DUFOMAP: "DUFOMap only",
+    PSI_RATIO: "ratio test only",
+    PSI_BOTH: "DUFOMap and ratio test",
+    PSI_VOTE: "added by the cluster vote",
+    PSI_FILE: "ψ (labels file: no source)",
+}
+
+
+def frame_motion(state: FrameState) -> np.ndarray:
+    """The ego motion t -> t+1 used to draw t+1 in t's coordinates: the ground truth's,
+    else the coarse stage's estimate, else the model's, else identity."""
+    for m in (
+        state.pair.ego_motion,
+        state.labels.ego_motion,
+        None if state.prediction is None else state.prediction.ego_motion,
+    ):
+        if m is not None:
+            return np.asarray(m, np.float64)
+    return np.eye(4)
+
+
+def pc1_in_t(state: FrameState) -> np.ndarray:
+    """Frame t+1's points in frame t's coordinates (static structure overlaps t's)."""
+    return transform_points(inv_se3(frame_motion(state)), state.pair.frame1.points).astype(
+        np.float32
+    )
+
+
+def arrow_vectors(
+    points: np.ndarray, flow: np.ndarray, ego_motion: np.ndarray | None, cfg: LogConfig
+) -> np.ndarray:
+    """What an arrow from each point shows (see ``LogConfig.arrows``).
+
+    'motion': ``inv(ego) · (p + flow) − p``, where the point goes in t's coordinates, so
+    a static point's arrow has zero length. 'raw': the flow itself.
+    """
+    if cfg.arrows == "raw" or ego_motion is None:
+        return np.asarray(flow, np.float32)
+    moved = transform_points(inv_se3(ego_motion), points + flow)
+    return (moved - points).astype(np.float32)
+
+
+def arrow_selection(vectors: np.ndarray, cfg: LogConfig) -> np.ndarray:
+    """Indices of the arrows drawn: every ``arrow_every``-th of those at least
+    ``arrow_min_m`` long (deterministic, so t and its GRU iterations draw the same)."""
+    long = np.flatnonzero(np.linalg.norm(vectors, axis=1) >= cfg.arrow_min_m)
+    return long[:: cfg.arrow_every]
+
+
+def psi_sources(state: FrameState) -> np.ndarray:
+    """(N,) ψ class per point (0 = not dynamic): which test flagged it (module ids)."""
+    psi = state.labels.dufo.astype(bool)
+    out = np.zeros(len(psi), np.uint8)
+    rec = state.trace.stage("coarse/dynamic", state.timestamp_ns)
+    if "dufomap" not in rec:
+        out[psi] = PSI_FILE
+        return out
+    d = rec["dufomap"].astype(bool)
+    r = rec.get("ratio_test", np.zeros_like(d)).astype(bool)
+    out[psi & d & ~r] = PSI_DUFOMAP
+    out[psi & r & ~d] = PSI_RATIO
+    out[psi & d & r] = PSI_BOTH
+    out[psi & ~d & ~r] = PSI_VOTE
+    return out
+
+
+def scored(state: FrameState) -> np.ndarray:
+    """(N,) bool: the points the error layers draw, those the confusion scores (valid
+    ground truth, not ground): ground would bury the errors under 60 % of the points."""
+    if state.confusion is None:
+        return np.zeros(state.pair.frame0.num_points, bool)
+    return state.confusion != UNSCORED
+
+
+def ids_in(*arrays: np.ndarray) -> list[int]:
+    """The positive ids present in any of ``arrays``, sorted."""
+    ids = set()
+    for a in arrays:
+        if a is not None:
+            ids.update(int(i) for i in np.unique(a) if i > 0)
+    return sorted(ids)

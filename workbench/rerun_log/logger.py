@@ -1,0 +1,293 @@
+"""Logging a :class:`FrameState` to Rerun: one ``log_<layer>`` function per layer of the
+entity tree (:mod:`.entities`), wired by :class:`FrameLogger`.
+
+Each frame is sent as soon as it is computed and nothing of it is kept, so logging a
+150-frame scene holds one frame at a time (the trajectory's poses excepted).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from semanticflow_core.geometry import inv_se3
+from semanticflow_core.inspect import FrameState
+
+from .. import palette
+from . import entities as E
+from .config import LogConfig
+from .layers import (
+    PSI_NAMES,
+    arrow_selection,
+    arrow_vectors,
+    frame_motion,
+    ids_in,
+    pc1_in_t,
+    psi_sources,
+    scored,
+)
+
+# ICP residuals above 10 cm are outliers in any scene: a fixed scale compares frames.
+ICP_RESIDUAL_MAX_M = 0.1
+
+
+def _rr():
+    from .setup import import_rerun
+
+    return import_rerun()
+
+
+def log_static(rec, configs: dict[str, dict]) -> None:
+    """World axes, the fixed annotation contexts, and the run's configs (static)."""
+    rr = _rr()
+    rec.log(E.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(E.DYNAMIC, _context({k: (v, palette.DYNAMIC_SOURCES[k]) for k, v in PSI_NAMES.items()}),
+            static=True)  # fmt: skip
+    rec.log(E.FLOW_CONFUSION, _context(palette.CONFUSION), static=True)
+    text = "\n\n".join(
+        f"### {name}\n```json\n{json.dumps(cfg, indent=1, sort_keys=True)}\n```"
+        for name, cfg in configs.items()
+    )
+    rec.log(E.CONFIG_DOC, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def _context(classes: dict[int, tuple[str, tuple[int, int, int]]]):
+    rr = _rr()
+    return rr.AnnotationContext(
+        [rr.AnnotationInfo(id=int(i), label=name, color=colour) for i, (name, colour) in
+         classes.items()]
+    )  # fmt: skip
+
+
+def _instance_context(ids: list[int], what: str):
+    return _context({0: ("none", palette.BACKGROUND)} | {
+        i: (f"{what} {i}", palette.instance_colour(i)) for i in ids})  # fmt: skip
+
+
+class FrameLogger:
+    """Logs frame states in order to one recording stream."""
+
+    def __init__(self, rec, cfg: LogConfig | None = None):
+        self.rec = rec
+        self.cfg = cfg or LogConfig()
+        self._track: list[np.ndarray] = []
+        self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # index, pose, motion
+
+    def pose(self, state: FrameState) -> np.ndarray:
+        """World ← ego of frame t: the scene's pose, else chained from the estimated
+        ego motions of the frames logged before (identity at the first)."""
+        p = state.pair.frame0.pose
+        if p is not None:
+            return np.asarray(p, np.float64)
+        if self._last is not None and self._last[0] == state.index - 1:
+            return self._last[1] @ inv_se3(self._last[2])
+        return np.eye(4)
+
+    def set_time(self, state: FrameState, k: int = 0) -> None:
+        self.rec.set_time(E.FRAME, sequence=state.index)
+        self.rec.set_time(E.SENSOR_TIME, timestamp=np.datetime64(state.timestamp_ns, "ns"))
+        self.rec.set_time(E.GRU_ITER, sequence=E.gru_time(state.index, k))
+
+    def log(self, state: FrameState) -> None:
+        self.set_time(state)
+        pose = self.pose(state)
+        self.log_ego(state, pose)
+        self.log_lidar(state)
+        self.log_coarse(state)
+        if state.prediction is not None:
+            self.log_flow(state)
+            self.log_instances(state)
+            if self.cfg.losses:
+                self.log_losses(state)
+            if self.cfg.gru:
+                self.log_gru(state)
+            self.set_time(state)
+        if state.gt_objects is not None:
+            self.log_gt(state)
+        self.log_metrics(state)
+        self.log_doc(state)
+        self._last = (state.index, pose, frame_motion(state))
+
+    # -- layers ----------------------------------------------------------------------------
+    def _points(
+        self, path: str, positions, colours=None, class_ids=None, radius=None, context=None,
+        **values,
+    ):  # fmt: skip
+        rr = _rr()
+        r = rr.Radius.ui_points(radius or self.cfg.point_radius_px)
+        extra = [rr.AnyValues(**values)] if values else []
+        if context is not None:  # in the same row as the points it colours
+            extra.append(context)
+        self.rec.log(
+            path,
+            rr.Points3D(np.asarray(positions, np.float32), colors=colours, class_ids=class_ids,
+                        radii=r),
+            *extra,
+        )  # fmt: skip
+
+    def _arrows(self, path: str, origins, vectors, colour) -> None:
+        rr = _rr()
+        self.rec.log(
+            path,
+            rr.Arrows3D(origins=origins, vectors=vectors, colors=colour,
+                        radii=self.cfg.arrow_radius_m),
+        )  # fmt: skip
+
+    def log_ego(self, state: FrameState, pose: np.ndarray) -> None:
+        rr = _rr()
+        self.rec.log(E.EGO, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+        self._track.append(pose[:3, 3].astype(np.float32))
+        self.rec.log(
+            E.TRAJECTORY,
+            rr.LineStrips3D([np.stack(self._track)], colors=[palette.TRAJECTORY], radii=0.08),
+        )
+
+    def log_lidar(self, state: FrameState) -> None:
+        f0 = state.pair.frame0
+        self._points(E.PC0, f0.points, [palette.FRAME0])
+        self._points(E.PC1, pc1_in_t(state), [palette.FRAME1])
+        g = state.labels.ground.astype(bool)
+        self._points(E.GROUND, f0.points[g], [palette.GROUND])
+
+    def log_coarse(self, state: FrameState) -> None:
+        pts = state.pair.frame0.points
+        src = psi_sources(state)
+        m = src > 0
+        rec = state.trace.stage("coarse/dynamic", state.timestamp_ns)
+        values = {"ratio": rec["ratio"][m]} if "ratio" in rec else {}
+        self._points(E.DYNAMIC, pts[m], class_ids=src[m], **values)
+        lab = state.labels
+        self.rec.log(E.COARSE, _instance_context(ids_in(lab.cluster_raw, lab.cluster), "cluster"))
+        for path, ids in ((E.CLUSTERS_RAW, lab.cluster_raw), (E.CLUSTERS, lab.cluster)):
+            m = ids > 0
+            self._points(path, pts[m], class_ids=ids[m], radius=2.5 * self.cfg.point_radius_px)
+        icp = state.trace.stage("coarse/ego", state.timestamp_ns)
+        if "source_points" in icp and len(icp["source_points"]):
+            res = icp["residual"].astype(np.float32)
+            self._points(
+                E.ICP_RESIDUALS,
+                icp["source_points"],
+                palette.heat(res, vmax=ICP_RESIDUAL_MAX_M),
+                residual=res,
+            )
+
+    def log_flow(self, state: FrameState) -> None:
+        pred = state.prediction
+        pts = state.pair.frame0.points
+        v = arrow_vectors(pts, pred.flow, pred.ego_motion, self.cfg)
+        sel = arrow_selection(v, self.cfg)
+        self._arrows(E.FLOW_PRED, pts[sel], v[sel], [palette.PRED_ARROW])
+        if state.pair.frame0.flow is not None:
+            self._gt_arrows(state)
+        if state.epe is not None:
+            ok = np.isfinite(state.epe) & scored(state)
+            self._points(
+                E.FLOW_EPE, pts[ok], palette.heat(state.epe[ok], self.cfg.heat_max_epe_m),
+                epe_m=state.epe[ok],
+            )  # fmt: skip
+        if state.confusion is not None:
+            self._confusion(state)
+
+    def _gt_arrows(self, state: FrameState) -> None:
+        f = state.pair.frame0
+        ok = f.valid_flow_mask()
+        v = arrow_vectors(f.points, f.flow, state.pair.ego_motion, self.cfg)
+        v[~ok] = 0.0  # invalid ground truth draws no arrow
+        sel = arrow_selection(v, self.cfg)
+        self._arrows(E.FLOW_GT, f.points[sel], v[sel], [palette.GT_ARROW])
+
+    def _confusion(self, state: FrameState) -> None:
+        m = scored(state)
+        self._points(E.FLOW_CONFUSION, state.pair.frame0.points[m], class_ids=state.confusion[m])
+
+    def log_gt(self, state: FrameState) -> None:
+        if state.prediction is None and state.pair.frame0.flow is not None:
+            self._gt_arrows(state)
+        if state.prediction is None and state.confusion is not None:
+            self._confusion(state)
+        ids = state.gt_objects
+        m = ids > 0
+        self._points(E.INSTANCES_GT, state.pair.frame0.points[m], class_ids=ids[m],
+                     radius=2.5 * self.cfg.point_radius_px,
+                     context=_instance_context(ids_in(ids), "object"))  # fmt: skip
+
+    def log_instances(self, state: FrameState) -> None:
+        pred = state.prediction
+        m = pred.label > 0
+        self._points(
+            E.INSTANCES_PRED, state.pair.frame0.points[m], class_ids=pred.label[m],
+            radius=2.5 * self.cfg.point_radius_px, score=pred.score[m],
+            context=_instance_context(ids_in(pred.label), "slot"),
+        )  # fmt: skip
+
+    def log_losses(self, state: FrameState) -> None:
+        pts = state.pair.frame0.points
+        for term, view in state.losses.items():
+            ok = np.isfinite(view.per_point)
+            self._points(E.loss_points(term), pts[ok], palette.heat(view.per_point[ok]),
+                         **{term: view.per_point[ok]})  # fmt: skip
+
+    def log_gru(self, state: FrameState) -> None:
+        pred = state.prediction
+        pts = state.pair.frame0.points
+        rec = state.trace.stage("model/gru", state.timestamp_ns)
+        k_max = sum(1 for key in rec if key.startswith("flow_"))
+        final = arrow_vectors(pts, pred.flow, pred.ego_motion, self.cfg)
+        sel = arrow_selection(final, self.cfg)  # the final flow's arrows, at every k
+        ctx = _instance_context(list(range(1, pred.output.logits.shape[1])), "slot")
+        for k in range(1, k_max + 1):
+            self.set_time(state, k)
+            v = arrow_vectors(pts, rec[f"flow_{k}"], pred.ego_motion, self.cfg)
+            self._arrows(E.GRU_FLOW, pts[sel], v[sel], [palette.PRED_ARROW])
+            lab = rec[f"label_{k}"]
+            m = lab > 0
+            self._points(E.GRU_LABELS, pts[m], class_ids=lab[m],
+                         radius=2.5 * self.cfg.point_radius_px, context=ctx)  # fmt: skip
+
+    def log_metrics(self, state: FrameState) -> None:
+        rr = _rr()
+        for name, value in state.metrics.items():
+            if value is not None and math.isfinite(value):
+                self.rec.log(E.metric(name), rr.Scalars(float(value)))
+
+    def log_doc(self, state: FrameState) -> None:
+        rr = _rr()
+        self.rec.log(
+            E.DOC, rr.TextDocument(frame_markdown(state), media_type=rr.MediaType.MARKDOWN)
+        )
+
+
+def frame_markdown(state: FrameState) -> str:
+    """The frame's text document: what it is, its ego motion, its metrics and timings."""
+    f0, lab = state.pair.frame0, state.labels
+    lines = [
+        f"## Frame {state.index} · {state.timestamp_ns} ns",
+        f"{f0.num_points} points at t, {state.pair.frame1.num_points} at t+1; "
+        f"{int(lab.ground.sum())} ground, {int(lab.dufo.sum())} in ψ, "
+        f"{len(ids_in(lab.cluster))} clusters after consensus "
+        f"({len(ids_in(lab.cluster_raw))} before).",
+        f"Ego motion from **{lab.ego_source or 'n/a'}** (ICP fitness {lab.icp_fitness:.3f}, "
+        f"RMSE {lab.icp_rmse:.4f} m).",
+    ]
+    if not state.has_ground_truth:
+        lines.append("_No ground truth: EPE, confusion and metrics are not shown._")
+    if state.prediction is None:
+        lines.append("_No checkpoint: the model, its losses and its flow are not shown._")
+    groups: dict[str, list[tuple[str, float]]] = {}
+    for k, v in state.metrics.items():
+        head, _, rest = k.partition("/")
+        groups.setdefault(head, []).append((rest, v))
+    for head, items in groups.items():
+        lines += ["", f"### {head}", "| metric | value |", "|---|---:|"]
+        lines += [f"| {k} | {_fmt(v)} |" for k, v in items]
+    seconds = {**lab.seconds, **state.seconds}
+    if seconds:
+        lines += ["", "### time (ms)", "| stage | ms |", "|---|---:|"]
+        lines += [f"| {k} | {1000 * v:.1f} |" for k, v in seconds.items()]
+    return "\n".join(lines)
+
+
+def _fmt(v: float | None) -> str:
+    return "—" if v is None or not math.isfinite(v) else f"{v:.4g}"
