@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_coarse.py
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_eval.py
+	$(BIN)/python benchmarks/bench_rerun.py
 
 # Regenerates sample_logs/ exactly (same seeds -> byte-identical files).
 sample-logs: $(STAMP)
