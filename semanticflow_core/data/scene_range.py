@@ -82,19 +82,17 @@ def parse_frames(text: str | None, n: int, source: str | Path = "--frames") -> r
         return range(n)
     parts = text.split(":")
     try:
-        if len(parts) == 1:
-            i = int(parts[0])
-            i = i + n if i < 0 else i
-            if not 0 <= i < n:
-                raise InputError(source, f"frame {parts[0]} is not in a {n}-frame scene")
-            return range(i, i + 1)
-        if len(parts) != 2:
-            raise ValueError
-        a = int(parts[0]) if parts[0].strip() else None
-        b = int(parts[1]) if parts[1].strip() else None
+        ends = [int(p) if p.strip() else None for p in parts]
     except ValueError:
-        raise InputError(source, f"'{text}' is not a frame range (A:B)") from None
-    r = range(n)[slice(a, b)]
+        ends = []
+    if len(parts) > 2 or not ends or (len(ends) == 1 and ends[0] is None):
+        raise InputError(source, f"'{text}' is not a frame range (A:B)")
+    if len(ends) == 1:
+        i = ends[0] + n if ends[0] < 0 else ends[0]
+        if not 0 <= i < n:
+            raise InputError(source, f"frame {text} is not in a {n}-frame scene")
+        return range(i, i + 1)
+    r = range(n)[slice(*ends)]
     if len(r) == 0:
         raise InputError(source, f"'{text}' selects no frames of a {n}-frame scene")
     return r
