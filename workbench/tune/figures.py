@@ -29,7 +29,7 @@ def _plotly():
     return go
 
 
-def topdown_figure(view: TopDown, title: str, extent_m: float = 50.0):
+def topdown_figure(view: TopDown, extent_m: float = 50.0):
     """Bird's-eye scatter of a frame, one trace per class (so the legend toggles them)."""
     go = _plotly()
     fig = go.Figure()
@@ -49,15 +49,14 @@ def topdown_figure(view: TopDown, title: str, extent_m: float = 50.0):
             )
         )
     fig.update_layout(
-        title={"text": title, "y": 0.99, "yanchor": "top"},
         height=600,
-        margin={"l": 10, "r": 10, "t": 90, "b": 10},
+        margin={"l": 10, "r": 10, "t": 30, "b": 10},
         plot_bgcolor="rgb(20,20,24)",
-        legend={"itemsizing": "constant", "orientation": "h", "y": 1.01, "yanchor": "bottom"},
-        xaxis={"range": [-extent_m, extent_m], "title": "x (m)", "showgrid": False},
+        # Below the map: above it the toolbar would cover it, beside it squeezes the map.
+        legend={"itemsizing": "constant", "orientation": "h", "y": -0.05, "yanchor": "top"},
+        xaxis={"range": [-extent_m, extent_m], "showgrid": False},
         yaxis={
             "range": [-extent_m, extent_m],
-            "title": "y (m)",
             "scaleanchor": "x",
             "showgrid": False,
         },

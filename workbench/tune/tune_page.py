@@ -198,7 +198,8 @@ def _error_map(res: TuneResult, mtime: int) -> None:
     view = _top_down(res.scene, mtime, i, res.key, res.labels[i])
     scored = compute.TN in view.names  # confusion classes, not the ψ-only ones
     what = "ψ against the ground truth" if scored else "ψ (no ground truth for this frame)"
-    fig = figures.topdown_figure(view, f"frame {i}: {what}", float(extent))
+    st.markdown(f"**frame {i}**: {what} (x forward, y left, metres)")
+    fig = figures.topdown_figure(view, float(extent))
     st.plotly_chart(fig, key="tune_topdown")
     st.caption(
         f"{len(view.xy):,} of {view.total:,} points drawn: every ψ error and dynamic point, "
