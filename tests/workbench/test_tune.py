@@ -214,6 +214,14 @@ def test_scene_without_ground_truth_or_poses(
     assert len(at.get("plotly_chart")) == 1  # ψ itself, without the confusion
 
 
+def test_an_unreadable_scene_shows_its_error(monkeypatch, tmp_path):
+    (tmp_path / "junk.h5").write_bytes(b"garbage" * 100)
+    at = _app(monkeypatch, tmp_path)
+    (err,) = at.sidebar.error
+    assert err.value.startswith(f"{tmp_path / 'junk.h5'}: not a readable HDF5 file")
+    assert not at.metric
+
+
 def _one_line(capsys, *needles):
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("semanticflow: error: "), lines
@@ -233,6 +241,22 @@ def test_cli_refuses_a_busy_port_and_a_folder_without_scenes(capsys, tmp_path, d
         port = s.getsockname()[1]
         assert main(["tune", "--data", str(data_dir), "--port", str(port)]) == 2
     _one_line(capsys, f"--port {port}", "in use")
+
+
+def test_cli_runs_streamlit_headless_without_a_display(monkeypatch, tmp_path):
+    from workbench.tune_cmd import APP as app
+    from workbench.tune_cmd import streamlit_command
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    cmd = streamlit_command(tmp_path, "0.0.0.0", 8600)
+    assert cmd[:5] == [sys.executable, "-m", "streamlit", "run", str(app)]
+    flags = dict(zip(cmd[5:-3:2], cmd[6:-3:2], strict=True))
+    assert flags["--server.headless"] == "true"
+    assert (flags["--server.address"], flags["--server.port"]) == ("0.0.0.0", "8600")
+    assert cmd[-3:] == ["--", "--data", str(tmp_path)]
+    monkeypatch.setenv("DISPLAY", ":0")  # a desktop: let streamlit open the browser
+    cmd = streamlit_command(tmp_path, "127.0.0.1", 8600)
+    assert cmd[cmd.index("--server.headless") + 1] == "false"
 
 
 def _free_port() -> int:
