@@ -152,7 +152,9 @@ def evaluate(
             "unavailable and ψ cannot be scored without the true ego motion"
         )
     if not has_poses:
-        notes.append("the scene has no poses: the coarse stage estimates ego motion by ICP")
+        notes.append(
+            "the scene has no poses: DUFOMap's world poses are chained from ICP ego motion"
+        )
     if stop == n:
         notes.append(f"frame {n - 1} is the scene's last: it has no pair to score")
     summary = rep.summary() if rep.frames else None
