@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
-import socket
 import sys
 from pathlib import Path
 
 from semanticflow_core.errors import InputError
+
+from .ports import check_port
 
 APP = Path(__file__).resolve().parent / "tune" / "app.py"
 
@@ -25,25 +26,6 @@ def add_parser(sub) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8501, help="port to serve on (default 8501)")
     p.set_defaults(func=run)
-
-
-def check_port_free(host: str, port: int) -> None:
-    """Raise InputError when nothing can listen on ``host:port`` (in use, or a bad host)."""
-    if not 1 <= port <= 65535:
-        raise InputError("--port", f"must be in 1..65535, got {port}")
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as e:
-        raise InputError("--host", f"cannot resolve {host!r} ({e.strerror})") from None
-    family, _, _, _, addr = infos[0]
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        # SO_REUSEADDR: a port left in TIME_WAIT is free; one with a listener is not.
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(addr)
-        except OSError as e:
-            problem = f"cannot listen on {host}:{port} ({e.strerror})"
-            raise InputError(f"--port {port}", problem) from None
 
 
 def streamlit_command(data: Path, host: str, port: int) -> list[str]:
@@ -64,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from .tune.compute import scene_files
 
     scene_files(args.data)  # a missing folder or one without scenes: fail before starting
-    check_port_free(args.host, args.port)
+    check_port(args.host, args.port)
     if importlib.util.find_spec("streamlit") is None or importlib.util.find_spec("plotly") is None:
         raise InputError(
             "semanticflow tune", "needs streamlit and plotly: pip install -e '.[viewers]'"

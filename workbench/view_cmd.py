@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .viewer.server import check_port, import_viser
+    from .ports import check_port
+    from .viewer.server import import_viser
 
     import_viser()
     check_port(args.host, args.port)  # before the slow loading, so a taken port fails fast

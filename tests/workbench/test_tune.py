@@ -240,7 +240,7 @@ def test_cli_refuses_a_busy_port_and_a_folder_without_scenes(capsys, tmp_path, d
         s.listen()
         port = s.getsockname()[1]
         assert main(["tune", "--data", str(data_dir), "--port", str(port)]) == 2
-    _one_line(capsys, f"--port {port}", "in use")
+    _one_line(capsys, f"127.0.0.1:{port}", "in use")
 
 
 def test_cli_runs_streamlit_headless_without_a_display(monkeypatch, tmp_path):

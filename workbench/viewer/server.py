@@ -7,9 +7,9 @@ first, and the bound port checked after the start.
 
 from __future__ import annotations
 
-import socket
-
 from semanticflow_core.errors import InputError
+
+from ..ports import check_port
 
 INSTALL_HINT = "the viewer needs viser: pip install -e '.[viewers]'"
 
@@ -20,26 +20,6 @@ def import_viser():
     except ImportError:
         raise InputError("viser", f"not installed ({INSTALL_HINT})") from None
     return viser
-
-
-def check_port(host: str, port: int) -> None:
-    """Raise InputError when ``host:port`` cannot be listened on (port 0 always can)."""
-    if port == 0:
-        return
-    if not 0 < port < 65536:
-        raise InputError("--port", f"must be in 1..65535, got {port}")
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as e:
-        raise InputError("--host", f"cannot resolve {host!r} ({e.strerror})") from None
-    family, _, _, _, addr = infos[0]
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        # The server sets SO_REUSEADDR too, so a port in TIME_WAIT is not "in use".
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(addr)
-        except OSError as e:
-            raise InputError(f"{host}:{port}", f"port already in use ({e.strerror})") from None
 
 
 def start_server(host: str, port: int, verbose: bool = False):
