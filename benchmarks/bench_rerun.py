@@ -45,6 +45,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--no-model", action="store_true", help="data and coarse stage only")
+    ap.add_argument(
+        "--no-log",
+        action="store_true",
+        help="the pipeline alone: the memory baseline the logging run is compared with",
+    )
     args = ap.parse_args()
     import rerun as rr
 
@@ -65,7 +70,8 @@ def main() -> int:
         t0 = time.perf_counter()
         for state in states:
             t1 = time.perf_counter()
-            logger.log(state)
+            if not args.no_log:
+                logger.log(state)
             t2 = time.perf_counter()
             pipe.append(t1 - t0)
             log.append(t2 - t1)
