@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         ok = False
         try:
             log_static(rec, configs)
-            logger = FrameLogger(rec, cfg)
+            logger = FrameLogger(rec, cfg, configs)
             logger.log(first)
             count = 1
             for state in states:

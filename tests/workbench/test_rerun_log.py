@@ -162,6 +162,7 @@ def test_errors_losses_and_metrics(logged):
             assert got == pytest.approx(st.metrics[key], rel=1e-9)
         doc = rec.one(E.DOC, frame=i).components["TextDocument:text"]
         assert f"## Frame {i}" in str(doc) and "three_way" in str(doc)
+        assert '"ratio_tau": 0.02' in str(doc) and "tiny.pt" in str(doc)  # the configs
 
 
 def test_without_checkpoint_logs_data_and_coarse_only(tmp_path):

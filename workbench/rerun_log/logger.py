@@ -69,9 +69,10 @@ def _instance_context(ids: list[int], what: str):
 class FrameLogger:
     """Logs frame states in order to one recording stream."""
 
-    def __init__(self, rec, cfg: LogConfig | None = None):
+    def __init__(self, rec, cfg: LogConfig | None = None, configs: dict[str, dict] | None = None):
         self.rec = rec
         self.cfg = cfg or LogConfig()
+        self.configs = configs or {}  # shown in every frame's document
         self._track: list[np.ndarray] = []
         self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # index, pose, motion
 
@@ -255,12 +256,14 @@ class FrameLogger:
     def log_doc(self, state: FrameState) -> None:
         rr = _rr()
         self.rec.log(
-            E.DOC, rr.TextDocument(frame_markdown(state), media_type=rr.MediaType.MARKDOWN)
+            E.DOC,
+            rr.TextDocument(frame_markdown(state, self.configs), media_type=rr.MediaType.MARKDOWN),
         )
 
 
-def frame_markdown(state: FrameState) -> str:
-    """The frame's text document: what it is, its ego motion, its metrics and timings."""
+def frame_markdown(state: FrameState, configs: dict[str, dict] | None = None) -> str:
+    """The frame's text document: what it is, its ego motion, its metrics, timings and
+    the configs that made it (one JSON line each; ``docs/config`` has them laid out)."""
     f0, lab = state.pair.frame0, state.labels
     lines = [
         f"## Frame {state.index} · {state.timestamp_ns} ns",
@@ -286,6 +289,9 @@ def frame_markdown(state: FrameState) -> str:
     if seconds:
         lines += ["", "### time (ms)", "| stage | ms |", "|---|---:|"]
         lines += [f"| {k} | {1000 * v:.1f} |" for k, v in seconds.items()]
+    if configs:
+        lines += ["", "### config"]
+        lines += [f"- **{k}**: `{json.dumps(v, sort_keys=True)}`" for k, v in configs.items()]
     return "\n".join(lines)
 
 
