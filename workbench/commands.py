@@ -198,11 +198,11 @@ def demo(args: argparse.Namespace) -> int:
     for path, rrd in zip(scenes, rrds, strict=True):
         ckpt = ["--checkpoint", str(args.checkpoint)] if args.checkpoint else []
         record([str(path), "--save", rrd, *ckpt])
-    print(f"\nstep through every stage in Rerun: {_rerun_exe()} {' '.join(rrds)}")
+    print(f"\nstep through every stage in Rerun: {rerun_exe()} {' '.join(rrds)}")
     return 0
 
 
-def _rerun_exe() -> str:
+def rerun_exe() -> str:
     """How to call the viewer: ``rerun`` when it is on PATH, else beside this Python
     (``make demo`` runs from .venv without activating it)."""
     import shutil

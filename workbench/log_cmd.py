@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from .commands import _Bar
+from .commands import _Bar, rerun_exe
 from .label import resolve_config
 from .rerun_log.config import LogConfig
 
@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     where = f"wrote {args.save}" if args.save else "logged"
     print(f"semanticflow: {where}: {count} frames of {args.scene.name}")
     if args.save:
-        print(f"open it with: rerun {args.save}")
+        print(f"open it with: {rerun_exe()} {args.save}")
     return 0
 
 
