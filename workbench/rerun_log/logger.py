@@ -110,6 +110,9 @@ class FrameLogger:
         self.log_metrics(state)
         self.log_doc(state)
         self._last = (state.index, pose, frame_motion(state))
+        # Wait for the sink, so a frame's arrays are written (and freed) before the next
+        # is computed: the SDK's queue cannot grow, and logging's cost is measured whole.
+        self.rec.flush()
 
     # -- layers ----------------------------------------------------------------------------
     def _points(
