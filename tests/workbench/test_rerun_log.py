@@ -205,4 +205,39 @@ def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
         run("log", SCENE, "--checkpoint", CKPT, "--preset", "paper", "--save", out), "preset"
     )
     _one_line_error(run("log", SCENE, "--save", tmp_path / "no" / "x.rrd"), "does not exist")
+    import socket
+
+    with socket.socket() as s:  # --serve's web port taken
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("0.0.0.0", 9090))
+        s.listen()
+        _one_line_error(run("log", SCENE, "--frames", "3", "--serve"), "9090", "in use")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_serve_keeps_the_web_viewer_up_until_interrupted():
+    import signal
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "workbench.cli", "log", str(SCENE), "--frames", "3",
+         "--context", "1", "--serve"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        lines = []
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "serving the recording" in line or not line:
+                break
+        assert any("web viewer at http://localhost:9090/?url=rerun" in x for x in lines), lines
+        assert urllib.request.urlopen("http://127.0.0.1:9090/", timeout=10).status == 200
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        proc.kill()

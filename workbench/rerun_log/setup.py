@@ -8,6 +8,7 @@ from semanticflow_core.errors import InputError
 
 APP_ID = "semanticflow"
 HINT = "the Rerun logger needs rerun-sdk 0.41: pip install -e '.[viewers]'"
+SERVE_GRPC_PORT, SERVE_WEB_PORT = 9876, 9090  # rerun's defaults for --serve
 
 
 def import_rerun():
@@ -27,7 +28,13 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 
 
 def check_sink(args: argparse.Namespace) -> None:
-    """Refuse a ``--save`` path that cannot be written, before any work is done."""
+    """Refuse a ``--save`` path that cannot be written, or ``--serve`` ports that are
+    taken (rerun's gRPC 9876 and web 9090), before any work is done."""
+    if getattr(args, "serve", False):
+        from ..ports import check_port
+
+        for port in (SERVE_GRPC_PORT, SERVE_WEB_PORT):
+            check_port("0.0.0.0", port)
     if args.save:
         from pathlib import Path
 
@@ -52,7 +59,12 @@ def open_stream(args: argparse.Namespace, blueprint, recording_id: str | None = 
     elif args.serve:
         uri = rec.serve_grpc(default_blueprint=blueprint)
         rr.serve_web_viewer(open_browser=False, connect_to=uri)
-        print(f"semanticflow: serving the web viewer at http://localhost:9090/?url={uri}")
+        from urllib.parse import quote
+
+        print(
+            f"semanticflow: web viewer at http://localhost:9090/?url={quote(uri, safe='')}",
+            flush=True,
+        )
     elif args.connect or args.url:
         rec.connect_grpc(args.url, default_blueprint=blueprint)
     elif args.save:
@@ -71,6 +83,8 @@ def close_stream(rec, args: argparse.Namespace, ok: bool) -> None:
     import os
 
     rec.flush()
+    if ok and getattr(args, "serve", False):
+        _serve_until_interrupted()
     rec.disconnect()
     if args.save:
         tmp = _partial(args.save)
@@ -78,3 +92,15 @@ def close_stream(rec, args: argparse.Namespace, ok: bool) -> None:
             os.replace(tmp, args.save)
         elif os.path.exists(tmp):
             os.remove(tmp)
+
+
+def _serve_until_interrupted() -> None:
+    """Keep the gRPC and web servers up (they live in this process) until Ctrl-C."""
+    import time
+
+    print("semanticflow: serving the recording; press Ctrl-C to stop", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
