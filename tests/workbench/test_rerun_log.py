@@ -3,6 +3,8 @@ tree of DESIGN.md, on its timelines, with the values the pipeline computed."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -205,6 +207,12 @@ def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
         run("log", SCENE, "--checkpoint", CKPT, "--preset", "paper", "--save", out), "preset"
     )
     _one_line_error(run("log", SCENE, "--save", tmp_path / "no" / "x.rrd"), "does not exist")
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    res = subprocess.run([sys.executable, "-m", "workbench.cli", "log", str(SCENE)],
+                         capture_output=True, text=True, env=env)  # fmt: skip
+    _one_line_error(res, "no display", "--save")
     import socket
 
     with socket.socket() as s:  # --serve's web port taken
@@ -217,8 +225,6 @@ def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
 
 def test_serve_keeps_the_web_viewer_up_until_interrupted():
     import signal
-    import subprocess
-    import sys
     import time
     import urllib.request
 

@@ -30,6 +30,15 @@ def add_args(parser: argparse.ArgumentParser) -> None:
 def check_sink(args: argparse.Namespace) -> None:
     """Refuse a ``--save`` path that cannot be written, or ``--serve`` ports that are
     taken (rerun's gRPC 9876 and web 9090), before any work is done."""
+    import os
+
+    sinks = ("save", "serve", "connect", "url", "stdout", "headless")
+    if not any(getattr(args, k, None) for k in sinks):
+        # rerun's default is to spawn a viewer; on a machine without a screen that
+        # would log into nothing, so say what to use instead.
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise InputError("--spawn", "no display to open a viewer on: use --save OUT.rrd, "
+                             "--serve or --connect")  # fmt: skip
     if getattr(args, "serve", False):
         from ..ports import check_port
 
