@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-losses", action="store_true", help="skip the loss heatmaps")
     p.add_argument("--device", default="cpu")
     add_args(p)
-    p.set_defaults(func=run, preset_coarse=None)
+    p.set_defaults(func=run)
 
 
 def log_config(args: argparse.Namespace) -> LogConfig:
@@ -63,11 +63,12 @@ def run(args: argparse.Namespace) -> int:
 
     from .rerun_log.blueprint import default_blueprint
     from .rerun_log.logger import FrameLogger, log_static
-    from .rerun_log.setup import check_sink, close_stream, open_stream
+    from .rerun_log.setup import check_sink, close_stream, import_rerun, open_stream
 
+    import_rerun()  # the install hint first, when rerun is missing
     check_sink(args)
     cfg = log_config(args)
-    coarse = resolve_config(argparse.Namespace(config=args.config, preset=args.preset_coarse))
+    coarse = resolve_config(argparse.Namespace(config=args.config, preset=None))
     with open_scene(args.scene) as scene:
         # Everything that can be wrong with the inputs is found before a file is opened.
         frames = parse_frames(args.frames, len(scene))

@@ -19,7 +19,14 @@ from ..coarse.pipeline import FrameLabels
 from ..coarse.report import QualityReport
 from ..data.frame import FramePair
 from ..eval.evaluate import SegScores
-from ..eval.flow import REGION_PRESETS, EvalRegionConfig, bucketed_epe, eval_mask, three_way_epe
+from ..eval.flow import (
+    REGION_PRESETS,
+    EvalRegionConfig,
+    bucketed_epe,
+    ego_flow,
+    eval_mask,
+    three_way_epe,
+)
 from ..eval.objects import dynamic_objects
 from ..eval.segmentation import binary_counts
 from ..losses.total import LossConfig, LossInputs, loss_terms, trace_terms
@@ -100,7 +107,12 @@ class FrameState:
 
     @property
     def has_ground_truth(self) -> bool:
-        return self.pair.frame0.flow is not None and self.pair.ego_motion is not None
+        return _has_ground_truth(self.pair)
+
+
+def _has_ground_truth(pair: FramePair) -> bool:
+    """Flow and the true ego motion: what EPE, confusion and every metric need."""
+    return pair.frame0.flow is not None and pair.ego_motion is not None
 
 
 def frame_state(
@@ -136,10 +148,9 @@ def frame_state(
             losses = _losses(pair, labels, labels1, pred, model, trace, ts)
             seconds["losses"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    gt = pair.frame0.flow is not None and pair.ego_motion is not None
     epe = gt_dyn = objects = confusion = None
     metrics = {f"loss/{k}": v.value for k, v in losses.items()}
-    if gt:
+    if _has_ground_truth(pair):
         gt_dyn = pair.dynamic_mask() & pair.frame0.valid_flow_mask()
         objects = dynamic_objects(pair)
         metrics.update(_coarse_metrics(pair, labels, min_gt_points))
@@ -170,11 +181,11 @@ def _losses(
     dev = model.device
     t = lambda a, dt=torch.float32: torch.as_tensor(a, dtype=dt, device=dev)  # noqa: E731
     f0, f1 = pair.frame0, pair.frame1
-    ego_flow = f0.points @ pred.ego_motion[:3, :3].T + pred.ego_motion[:3, 3] - f0.points
+    flow_ego = ego_flow(f0.points, pred.ego_motion)
     x = LossInputs(
         t(f0.points[seen0]),
         t(f1.points[seen1]),
-        t(ego_flow[seen0]),
+        t(flow_ego[seen0]),
         t(lab0.dufo[seen0], torch.bool),
         t(lab1.dufo[seen1], torch.bool),
         t(lab0.cluster[seen0], torch.long),

@@ -6,11 +6,13 @@ from __future__ import annotations
 import json
 import shutil
 
+import numpy as np
 import pytest
 import torch
 
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data import open_scene
+from semanticflow_core.inspect import ModelSetup, frame_state
 from semanticflow_core.model.infer import predict_pair
 from semanticflow_core.train.checkpoint import load_model
 from tests.workbench.test_cli import _one_line_error, run
@@ -58,14 +60,23 @@ def test_validation_frame_shows_the_model_of_that_step(runs):
     sel = arrow_selection(v, LogConfig())
     rows = rec.at(E.FLOW_PRED, step=2)
     assert len(rows) == 1 and rows[0].times["frame"] == frame
-    assert rows[0].array("Arrows3D:vectors").shape == v[sel].shape
-    if len(sel):
-        torch.testing.assert_close(
-            torch.as_tensor(rows[0].array("Arrows3D:vectors")), torch.as_tensor(v[sel]),
-            atol=1e-5, rtol=0,
-        )  # fmt: skip
-    assert len(rec.at(E.FLOW_PRED, step=1)) == 1
-    assert {"metrics/loss/chamfer", E.INSTANCES_PRED} <= rec.entities
+    torch.testing.assert_close(
+        torch.as_tensor(rows[0].array("Arrows3D:vectors")).reshape(-1, 3),
+        torch.as_tensor(v[sel]), atol=1e-5, rtol=0,
+    )  # fmt: skip
+    # After 2 steps the flow barely leaves F_ego, so few arrows pass the 5 cm cut; the
+    # mask slots and the validation loss pin the logged model to step 2's weights.
+    slots = rec.one(E.INSTANCES_PRED, step=2).array("Points3D:class_ids")
+    np.testing.assert_array_equal(slots, pred.label[pred.label > 0])
+    assert len(slots) > 0
+    with open_scene(runs / "scene.h5") as scene:
+        labs = [x for _, x in label_frames(scene, frame, frame + 2, cfg.coarse, context=2)]
+    setup = ModelSetup(model, cfg.data.range_m, cfg.data.remove_ground, cfg.loss, "cpu", cfg.seed)
+    want = frame_state(frame, pair, labs[0], labs[1], setup).losses["chamfer"].value
+    got = rec.one("metrics/loss/chamfer", step=2).array("Scalars:scalars")[0]
+    assert got == pytest.approx(want, rel=1e-6)
+    first = rec.one("metrics/loss/chamfer", step=1).array("Scalars:scalars")[0]
+    assert first != pytest.approx(want, rel=1e-6)  # a different model at step 1
 
 
 def test_the_live_view_does_not_change_training(runs):

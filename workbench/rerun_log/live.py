@@ -69,15 +69,15 @@ def training_blueprint():
 def open_live_stream(sink: str | None):
     """The stream for ``--rerun [SINK]``: no SINK spawns a viewer, a ``.rrd`` path saves,
     a ``rerun+http://`` URL connects to a running viewer."""
+    import os
+
     rr = import_rerun()
+    if sink is None and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError("--rerun", "no display to open a viewer on: give OUT.rrd or a "
+                         "rerun+http:// URL")  # fmt: skip
     rec = rr.RecordingStream(f"{APP_ID}-train")
     bp = training_blueprint()
     if sink is None:
-        import os
-
-        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            raise InputError("--rerun", "no display to open a viewer on: give OUT.rrd or a "
-                             "rerun+http:// URL")  # fmt: skip
         rec.spawn(default_blueprint=bp)
     elif sink.startswith(("rerun://", "rerun+http://", "rerun+https://")):
         rec.connect_grpc(sink, default_blueprint=bp)

@@ -105,7 +105,7 @@ class FrameLogger:
             if self.cfg.gru:
                 self.log_gru(state)
             self.set_time(state)
-        if state.gt_objects is not None:
+        if state.has_ground_truth:
             self.log_gt(state)
         self.log_metrics(state)
         self.log_doc(state)
@@ -183,37 +183,27 @@ class FrameLogger:
         v = arrow_vectors(pts, pred.flow, pred.ego_motion, self.cfg)
         sel = arrow_selection(v, self.cfg)
         self._arrows(E.FLOW_PRED, pts[sel], v[sel], [palette.PRED_ARROW])
-        if state.pair.frame0.flow is not None:
-            self._gt_arrows(state)
         if state.epe is not None:
             ok = np.isfinite(state.epe) & scored(state)
             self._points(
                 E.FLOW_EPE, pts[ok], palette.heat(state.epe[ok], self.cfg.heat_max_epe_m),
                 epe_m=state.epe[ok],
             )  # fmt: skip
-        if state.confusion is not None:
-            self._confusion(state)
 
-    def _gt_arrows(self, state: FrameState) -> None:
+    def log_gt(self, state: FrameState) -> None:
+        """Ground-truth arrows, the confusion (of the model, else of ψ) and the moving
+        ground-truth objects."""
         f = state.pair.frame0
         ok = f.valid_flow_mask()
         v = arrow_vectors(f.points, f.flow, state.pair.ego_motion, self.cfg)
         v[~ok] = 0.0  # invalid ground truth draws no arrow
         sel = arrow_selection(v, self.cfg)
         self._arrows(E.FLOW_GT, f.points[sel], v[sel], [palette.GT_ARROW])
-
-    def _confusion(self, state: FrameState) -> None:
         m = scored(state)
-        self._points(E.FLOW_CONFUSION, state.pair.frame0.points[m], class_ids=state.confusion[m])
-
-    def log_gt(self, state: FrameState) -> None:
-        if state.prediction is None and state.pair.frame0.flow is not None:
-            self._gt_arrows(state)
-        if state.prediction is None and state.confusion is not None:
-            self._confusion(state)
+        self._points(E.FLOW_CONFUSION, f.points[m], class_ids=state.confusion[m])
         ids = state.gt_objects
         m = ids > 0
-        self._points(E.INSTANCES_GT, state.pair.frame0.points[m], class_ids=ids[m],
+        self._points(E.INSTANCES_GT, f.points[m], class_ids=ids[m],
                      radius=2.5 * self.cfg.point_radius_px,
                      context=_instance_context(ids_in(ids), "object"))  # fmt: skip
 

@@ -20,8 +20,15 @@ def import_rerun():
 
 
 def add_args(parser: argparse.ArgumentParser) -> None:
-    """rerun's standard script arguments (``rr.script_add_args``) plus ``--spawn``."""
-    rr = import_rerun()
+    """rerun's standard script arguments (``rr.script_add_args``) plus ``--spawn``.
+
+    Without rerun the parser gets none, so every other command still works and ``log``
+    fails with the install hint when it runs.
+    """
+    try:
+        rr = import_rerun()
+    except InputError:
+        return
     rr.script_add_args(parser)
     parser.add_argument("--spawn", action="store_true", help="Spawn a Rerun viewer (the default "
                         "when no other sink is given and not --headless)")  # fmt: skip
