@@ -1,67 +1,65 @@
-"""SemanticFlow's four additional losses (the paper's "mutually promoting" terms).
+"""SemanticFlow's four additional losses (the paper's "mutually promoting" terms, §3.3),
+each exactly as ``../shared/METHOD.md`` reads the paper.
 
-The model emits mask logits M (N, C); class 0 is the static background, 1..C−1 dynamic
-instance slots. Softmax is applied exactly once, here (the authors' code applies it
-twice). Where the paper leaves a detail open the choice is stated below.
+The model emits mask logits M (N, C); class 0 is the static background, 1..C−1 are
+dynamic instance slots (the paper's c = 1..C). Softmax is applied once, here (the
+authors' code applies it twice).
 
-* **L_BF**, balanced focal loss on background/foreground: p_fg = 1 − softmax(M)₀. Focal
-  loss (Lin et al. 2017) −α_t (1 − p_t)^γ log p_t with α for foreground and 1 − α for
-  background, each point further weighted by its class's effective-number weight
-  (1 − β) / (1 − β^n_c) (Cui et al. 2019), so the rare foreground is not drowned out.
-  The value is the weighted mean.
-* **L_Rigid**: for every slot k, a weighted Kabsch fit (weights = softmax probabilities,
-  SVD with the reflection fix) of (p, p + F); each point should move as the
-  probability-weighted mix of its slots' rigid motions: ‖Σ_k m_ik T_k(p_i) − (p_i + F_i)‖.
-  The fits are detached, as in the authors' code: the loss pulls the flow to rigidity
-  rather than the fit to the flow. An exactly rigid object gives 0.
-* **L_SMC**: mask smoothness. KNN (k = 32 within 1 m) and ball query (up to 64 points
-  within 2 m) neighbourhoods; each point's loss is the mean L1 distance between its mask
-  probabilities and its neighbours', weighted 3 : 1 (the authors' weights). A constant
-  mask gives 0. Pure torch, chunked (see :func:`~.common.neighbours`).
-* **L_DOM**: foreground points farther apart than δ should not share an instance: the
-  cosine similarity of their dynamic-slot probabilities, per point averaged over the
-  sampled pairs it is in, then over those points. With no such pair the value is
-  L_min = 1.0 (a constant: no gradient) and no point is counted.
+* **L_BF** (balanced focal): y_i = H(l̂_i) with l̂ the coarse stage's instance
+  pseudo-labels (cluster id after eq. 3, 0 = none); p_bg = σ(M₀), p_fg = 1 − p_bg;
+  L = mean_i [β·F(p_fg, y) + (1 − β)·F(p_bg, 1 − y)], F(p, y) = −α·y·(1 − p)^γ·log p.
+  β > 0.5 weights the rare foreground up.
+* **L_Rigid**: for each object slot c ≥ 1 with the *binary* mask [argmax M = c] of at
+  least 3 points, a Kabsch fit (SVD, reflection fixed) of P_t → P_t + F̂ over the mask;
+  L = Σ_c Σ_{i∈c} ‖R_c p_i + t_c − (p_i + F̂_i)‖ / (N·(C−1)). The background slot never
+  counts. The fit is detached: by the envelope theorem the residual's gradient with
+  respect to a least-squares fit vanishes to first order, so the gradient reaches F̂
+  through the residual alone.
+* **L_SMC**: (1/N) Σ_i [w_KNN Σ_{j∈N_k(i)} ‖m_i − m_j‖² + w_BallQ Σ_{j∈B_r(i)} ‖m_i − m_j‖²]
+  over the softmax masks m. The neighbourhoods depend only on the fixed points of t
+  (:mod:`.neighbourhoods` computes them once per frame); N_k is the k nearest other
+  points, B_r the other points within r (at most ``ball_k`` of them, nearest first, as
+  PointNet++'s ball query caps its samples).
+* **L_DOM**: the mean cosine similarity of m_i and m_j over the pairs of foreground
+  points (y = 1) more than δ apart; L_min = 1.0 (a constant) when there is no such pair.
+  Every pair counts (a masked F × F similarity) when the frame has at most
+  ``max_points`` foreground points, else a random subset of that many.
+
+Per-point values (the workbench's heatmaps) are each point's own share of the sum:
+L_Rigid's residual, L_SMC's bracket, half of the similarities of L_DOM's pairs a point is
+in, so that Σ per_point / denominator is the value (see :class:`~.common.LossTerm`).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
-from torch.utils.checkpoint import checkpoint
 
-from .common import LossTerm, make_term, neighbours
-
-
-def log_fg_bg(logits: Tensor) -> tuple[Tensor, Tensor]:
-    """log p_fg and log p_bg from mask logits, stably (one softmax)."""
-    lse = torch.logsumexp(logits, dim=1)
-    log_bg = logits[:, 0] - lse
-    log_fg = torch.logsumexp(logits[:, 1:], dim=1) - lse
-    return log_fg, log_bg
+from .common import LossTerm, make_term
+from .neighbourhoods import SmcGraph
 
 
 def balanced_focal_loss(
-    logits: Tensor, foreground: Tensor, alpha: float = 0.25, gamma: float = 2.0, beta: float = 0.999
+    logits: Tensor,
+    foreground: Tensor,
+    alpha: float = 1.0,
+    gamma: float = 2.0,
+    beta: float = 0.75,
 ) -> LossTerm:
-    """L_BF of the module docstring. ``foreground``: (N,) bool pseudo-label."""
-    log_fg, log_bg = log_fg_bg(logits)
-    log_pt = torch.where(foreground, log_fg, log_bg)
-    pt = log_pt.exp()
-    alpha_t = torch.where(foreground, torch.full_like(pt, alpha), torch.full_like(pt, 1 - alpha))
-    focal = -alpha_t * (1 - pt).pow(gamma) * log_pt
-    n_fg = foreground.sum().float()
-    n_bg = (~foreground).sum().float()
-    w_fg = (1 - beta) / (1 - beta ** n_fg.clamp(min=1))
-    w_bg = (1 - beta) / (1 - beta ** n_bg.clamp(min=1))
-    w = torch.where(foreground, w_fg, w_bg)
-    w = w / w.mean()  # weighted mean = mean of (w / mean w) · focal
-    return make_term(focal * w, torch.ones_like(foreground))
+    """L_BF of the module docstring. ``foreground``: (N,) bool, y = cluster id > 0."""
+    log_bg = F.logsigmoid(logits[:, 0])  # log σ(m⁰)
+    log_fg = F.logsigmoid(-logits[:, 0])  # log (1 − σ(m⁰))
+    y = foreground.to(logits.dtype)
+    focal_fg = -alpha * y * (1 - log_fg.exp()).pow(gamma) * log_fg
+    focal_bg = -alpha * (1 - y) * (1 - log_bg.exp()).pow(gamma) * log_bg
+    per = beta * focal_fg + (1 - beta) * focal_bg
+    return make_term(per, torch.ones_like(foreground, dtype=torch.bool))
 
 
-def weighted_kabsch(src: Tensor, dst: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
-    """Rigid fits of ``dst ≈ R src + t`` for K weight vectors: weights (K, N) ->
-    R (K, 3, 3), t (K, 3). Slots with no weight get the identity."""
+def kabsch(src: Tensor, dst: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
+    """Weighted rigid fits ``dst ≈ R src + t`` for K weight vectors: weights (K, N) ->
+    R (K, 3, 3), t (K, 3), reflection fixed. Slots with no weight get the identity."""
     wsum = weights.sum(dim=1, keepdim=True)
     ok = wsum.squeeze(1) > 1e-6
     w = weights / wsum.clamp(min=1e-6)
@@ -73,77 +71,47 @@ def weighted_kabsch(src: Tensor, dst: Tensor, weights: Tensor) -> tuple[Tensor, 
     U, _, Vh = torch.linalg.svd(cov)
     d = torch.sign(torch.linalg.det(Vh.transpose(1, 2) @ U.transpose(1, 2)))
     D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=1))
-    R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)  # reflection fixed
+    R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
     eye = torch.eye(3, device=src.device, dtype=src.dtype).expand_as(R)
     R = torch.where(ok[:, None, None], R, eye)
     t = torch.where(ok[:, None], mu_d - torch.einsum("kij,kj->ki", R, mu_s), torch.zeros_like(mu_d))
     return R, t
 
 
-def rigid_loss(pc0: Tensor, flow: Tensor, logits: Tensor) -> LossTerm:
-    """L_Rigid of the module docstring."""
-    prob = torch.softmax(logits, dim=1)
+def rigid_loss(pc0: Tensor, flow: Tensor, labels: Tensor, num_classes: int) -> LossTerm:
+    """L_Rigid of the module docstring. ``labels``: (N,) predicted slot (argmax of M),
+    ``num_classes``: C, the mask slots including the background."""
+    n = len(pc0)
     target = pc0 + flow
+    slots = torch.arange(1, num_classes, device=pc0.device)
+    masks = labels[None, :] == slots[:, None]  # (C−1, N) binary
+    big = masks.sum(dim=1) >= 3  # a slot with fewer than 3 points is skipped
+    masks = masks & big[:, None]
     with torch.no_grad():
-        R, t = weighted_kabsch(pc0, target, prob.T)
-        # Σ_k m_ik (R_k p_i + t_k), without materialising K × N transformed clouds.
-        R_mix = torch.einsum("nk,kij->nij", prob, R)
-        t_mix = prob @ t
-        rigid = torch.einsum("nij,nj->ni", R_mix, pc0) + t_mix
-    per = torch.linalg.vector_norm(rigid - target, dim=1)
-    return make_term(per, torch.ones(len(pc0), dtype=torch.bool, device=pc0.device))
+        R, t = kabsch(pc0, target.detach(), masks.to(pc0.dtype))
+    fitted = masks.any(dim=0)
+    i = fitted.nonzero(as_tuple=True)[0]
+    slot = labels[i] - 1
+    moved = torch.einsum("nij,nj->ni", R[slot], pc0[i]) + t[slot]
+    # Only the fitted points enter the norm: a zero residual elsewhere would give NaN grads.
+    per = pc0.new_zeros(n).index_put((i,), torch.linalg.vector_norm(moved - target[i], dim=1))
+    return make_term(per, fitted, denominator=float(n * (num_classes - 1)))
 
 
-def smoothness_loss(
-    pc0: Tensor,
-    logits: Tensor,
-    knn_k: int = 32,
-    knn_radius: float = 1.0,
-    ball_k: int = 64,
-    ball_radius: float = 2.0,
-    w_knn: float = 3.0,
-    w_ball: float = 1.0,
-    chunk: int = 4096,
-    queries: Tensor | None = None,
-) -> LossTerm:
-    """L_SMC of the module docstring, at ``queries`` (indices; default every point),
-    ``chunk`` rows at a time. Points that are not queried are not counted."""
-    prob = torch.softmax(logits, dim=1)
-    q = torch.arange(len(pc0), device=pc0.device) if queries is None else queries
-    with torch.no_grad():
-        idx, ok_ball = neighbours(pc0.detach(), max(knn_k, ball_k), ball_radius, queries=q)
-        d = torch.linalg.vector_norm(pc0[idx] - pc0[q][:, None], dim=2)
-        ok_knn = torch.zeros_like(ok_ball)
-        ok_knn[:, :knn_k] = ok_ball[:, :knn_k] & (d[:, :knn_k] <= knn_radius)
-        ok_ball[:, ball_k:] = False
-    # (rows, K, C) differences exist one chunk at a time, forward and backward.
-    parts = [
-        checkpoint(
-            _smc_rows, prob, q[r], idx[r], ok_knn[r], ok_ball[r], w_knn, w_ball, use_reentrant=False
-        )
-        for r in torch.arange(len(q), device=pc0.device).split(chunk)
-    ]
-    per = pc0.new_zeros(len(pc0))
-    if parts:
-        per = per.index_put((q,), torch.cat(parts))
-    counted = torch.zeros(len(pc0), dtype=torch.bool, device=pc0.device)
-    counted[q] = True
-    return make_term(per, counted)
+def smoothness_loss(logits: Tensor, graph: SmcGraph) -> LossTerm:
+    """L_SMC of the module docstring over a frame's precomputed neighbour graph.
 
-
-def _smc_rows(
-    prob: Tensor,
-    rows: Tensor,
-    idx: Tensor,
-    ok_knn: Tensor,
-    ok_ball: Tensor,
-    w_knn: float,
-    w_ball: float,
-) -> Tensor:
-    l1 = (prob[rows][:, None, :] - prob[idx]).abs().sum(dim=2)  # (rows, K) L1 over classes
-    knn = (l1 * ok_knn).sum(1) / ok_knn.sum(1).clamp(min=1)
-    ball = (l1 * ok_ball).sum(1) / ok_ball.sum(1).clamp(min=1)
-    return w_knn * knn + w_ball * ball
+    Σ_j w_ij ‖m_i − m_j‖² = d_i ‖m_i‖² + (W ‖m‖²)_i − 2 m_i · (W m)_i, with W the sparse
+    weights (w_KNN per KNN edge, w_BallQ per ball edge) and d_i = Σ_j w_ij: two sparse
+    products instead of gathering (N, k, C) differences, whose backward (a scatter-add
+    over every neighbour) took 50 ms a frame on a CPU against 4 ms.
+    """
+    m = torch.softmax(logits, dim=1)
+    sq = m.square().sum(dim=1, keepdim=True)
+    deg = torch.as_tensor(graph.degree, device=m.device)
+    per = deg * sq[:, 0] + graph.matmul(sq)[:, 0] - 2 * (m * graph.matmul(m)).sum(dim=1)
+    per = per.clamp(min=0)  # float rounding of the expanded square can dip below 0
+    return make_term(per, torch.ones(len(m), dtype=torch.bool, device=m.device))
 
 
 def dom_loss(
@@ -151,29 +119,25 @@ def dom_loss(
     logits: Tensor,
     foreground: Tensor,
     delta_m: float = 5.0,
-    max_pairs: int = 20000,
+    max_points: int = 4096,
     generator: torch.Generator | None = None,
 ) -> LossTerm:
-    """L_DOM of the module docstring; pairs are sampled with ``generator`` (reproducible)."""
+    """L_DOM of the module docstring; the subset (when one is needed) is drawn with
+    ``generator``, so training stays reproducible."""
     n = len(pc0)
-    per = pc0.new_zeros(n)
     fg = foreground.nonzero(as_tuple=True)[0]
-    if len(fg) >= 2:
-        pick = torch.randint(len(fg), (2, max_pairs), generator=generator)  # on the CPU
-        a, b = fg[pick[0].to(fg.device)], fg[pick[1].to(fg.device)]
-        far = torch.linalg.vector_norm(pc0[a] - pc0[b], dim=1) > delta_m
-        a, b = a[far], b[far]
-    else:
-        a = b = fg[:0]
-    if len(a) == 0:
-        one = pc0.new_ones(())
-        return LossTerm(one, per, torch.zeros(n, dtype=torch.bool, device=pc0.device))
-    prob = torch.softmax(logits, dim=1)[:, 1:]  # the dynamic slots
-    cos = torch.nn.functional.cosine_similarity(prob[a], prob[b], dim=1, eps=1e-8)
-    # A point's value is its mean similarity over the pairs it is in; the scalar is the
-    # mean over the points in any pair.
-    total = per.index_add(0, a, cos).index_add(0, b, cos)
-    count = torch.zeros(n, device=pc0.device).index_add(0, a, torch.ones_like(cos))
-    count = count.index_add(0, b, torch.ones_like(cos))
-    counted = count > 0
-    return make_term(total / count.clamp(min=1), counted)
+    if len(fg) > max_points:
+        pick = torch.randperm(len(fg), generator=generator)[:max_points]
+        fg = fg[pick.to(fg.device)]
+    far = torch.cdist(pc0[fg], pc0[fg]) > delta_m  # symmetric, false on the diagonal
+    pairs = int(far.sum()) // 2
+    per = pc0.new_zeros(n)
+    if pairs == 0:
+        counted = torch.zeros(n, dtype=torch.bool, device=pc0.device)
+        return LossTerm(pc0.new_ones(()), per, counted)  # L_min: no gradient
+    u = F.normalize(torch.softmax(logits[fg], dim=1), dim=1, eps=1e-8)
+    sim = (u @ u.T) * far
+    per = per.index_put((fg,), sim.sum(dim=1) / 2)  # each pair is shared by its two points
+    counted = torch.zeros(n, dtype=torch.bool, device=pc0.device)
+    counted[fg[far.any(dim=1)]] = True
+    return make_term(per, counted, denominator=float(pairs))

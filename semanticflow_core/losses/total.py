@@ -16,6 +16,7 @@ from torch import Tensor
 from ..config import Config, param
 from ..trace import Trace
 from .common import LossTerm
+from .neighbourhoods import SmcGraph, smc_graph, smc_neighbourhoods
 from .seflow import (
     chamfer_loss,
     cluster_flow_loss,
@@ -43,18 +44,26 @@ class LossConfig(Config):
     truncate_m: float = param(
         2.0, "chamfer pairs farther than this are dropped (m)", lo=0.1, hi=20.0, lo_open=True
     )
-    focal_alpha: float = param(0.25, "L_BF α (foreground weight)", lo=0.0, hi=1.0)
+    focal_alpha: float = param(1.0, "L_BF α (scale of both focal terms)", lo=0.0, hi=100.0)
     focal_gamma: float = param(2.0, "L_BF γ (focusing)", lo=0.0, hi=10.0)
-    focal_beta: float = param(0.999, "L_BF β (effective-number class balance)", lo=0.0, hi=0.99999)
-    smc_points: int = param(
-        4096,
-        "L_SMC looks at this many random points per frame (an "
-        "unbiased estimate of the mean; 0 = every point)",
-        lo=0,
-        hi=10**7,
+    focal_beta: float = param(
+        0.75, "L_BF β: foreground weight, 1 − β background (> 0.5: fg is rare)", lo=0.0, hi=1.0
     )
+    smc_k: int = param(8, "L_SMC: k of the KNN neighbourhood N_k", lo=1, hi=256)
+    smc_radius_m: float = param(
+        0.5, "L_SMC: radius r of the ball query B_r (m)", lo=0.01, hi=10.0, lo_open=True
+    )
+    smc_ball_k: int = param(16, "L_SMC: at most this many points in B_r", lo=1, hi=256)
+    smc_w_knn: float = param(1.0, "L_SMC: w_KNN", lo=0.0, hi=100.0)
+    smc_w_ball: float = param(1.0, "L_SMC: w_BallQ", lo=0.0, hi=100.0)
     dom_delta_m: float = param(5.0, "L_DOM δ: pairs farther apart than this (m)", lo=0.0, hi=100.0)
-    dom_pairs: int = param(20000, "L_DOM: pairs sampled per frame", lo=1, hi=10**7)
+    dom_points: int = param(
+        1024,
+        "L_DOM: every pair of up to this many foreground points counts; a frame with more "
+        "uses a random subset of this size",
+        lo=2,
+        hi=10**5,
+    )
 
     def active(self) -> tuple[str, ...]:
         return tuple(t for t in TERMS if getattr(self, t) > 0)
@@ -78,7 +87,13 @@ class LossInputs:
         pc0: (N, 3) points of t.  pc1: (M, 3) points of t+1.
         ego_flow: (N, 3) flow of the points of t under F_ego.
         dyn0, dyn1: (N,), (M,) bool coarse ψ of each frame.
-        cluster0: (N,) int cluster ids of t (0 = none).
+        cluster0: (N,) int cluster ids of t after consensus (0 = none): the instance
+            pseudo-labels l̂, whose foreground y = H(l̂) L_BF and L_DOM use.
+        smc: L_SMC's neighbour graph of pc0 (built once per pair by the dataset); None
+            builds it here.
+        cluster_target, cluster_has: SeFlow's cluster-flow targets (N, 3) and which points
+            have one; they depend only on the fixed points, so the dataset makes them
+            once per pair. None computes them here.
     """
 
     pc0: Tensor
@@ -87,6 +102,14 @@ class LossInputs:
     dyn0: Tensor
     dyn1: Tensor
     cluster0: Tensor
+    smc: SmcGraph | None = None
+    cluster_target: Tensor | None = None
+    cluster_has: Tensor | None = None
+
+    @property
+    def foreground(self) -> Tensor:
+        """(N,) bool y = H(l̂): in a kept pseudo-label cluster."""
+        return self.cluster0 > 0
 
 
 def loss_terms(
@@ -108,29 +131,32 @@ def loss_terms(
     if cfg.static:
         out["static"] = static_flow_loss(flow - x.ego_flow, ~x.dyn0)
     if cfg.cluster:
-        target, has = cluster_targets(x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
+        target, has = x.cluster_target, x.cluster_has
+        if target is None or has is None:
+            target, has = cluster_targets(x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
         out["cluster"] = cluster_flow_loss(flow, target, has)
     if cfg.bf:
         out["bf"] = balanced_focal_loss(
-            logits, x.dyn0, cfg.focal_alpha, cfg.focal_gamma, cfg.focal_beta
+            logits, x.foreground, cfg.focal_alpha, cfg.focal_gamma, cfg.focal_beta
         )
     if cfg.rigid:
-        out["rigid"] = rigid_loss(x.pc0, flow, logits)
+        labels = logits.detach().argmax(dim=1)
+        out["rigid"] = rigid_loss(x.pc0, flow, labels, logits.shape[1])
     if cfg.smc:
-        out["smc"] = _subsampled_smc(x.pc0, logits, cfg.smc_points, generator)
+        graph = x.smc or smc_graph_for(x.pc0.detach().cpu().numpy(), cfg)
+        out["smc"] = smoothness_loss(logits, graph)
     if cfg.dom:
-        out["dom"] = dom_loss(x.pc0, logits, x.dyn0, cfg.dom_delta_m, cfg.dom_pairs, generator)
+        out["dom"] = dom_loss(
+            x.pc0, logits, x.foreground, cfg.dom_delta_m, cfg.dom_points, generator
+        )
     return out
 
 
-def _subsampled_smc(
-    pc0: Tensor, logits: Tensor, points: int, generator: torch.Generator | None
-) -> LossTerm:
-    """L_SMC at a random subset of query points (neighbours still come from all points)."""
-    if points <= 0 or len(pc0) <= points:
-        return smoothness_loss(pc0, logits)
-    pick = torch.randperm(len(pc0), generator=generator)[:points].to(pc0.device)
-    return smoothness_loss(pc0, logits, queries=pick)
+def smc_graph_for(points, cfg: LossConfig) -> SmcGraph:
+    """L_SMC's neighbour graph of ``points`` (N, 3) numpy, with ``cfg``'s k, r, cap and
+    weights (what the training dataset builds once per pair)."""
+    nb = smc_neighbourhoods(points, cfg.smc_k, cfg.smc_radius_m, cfg.smc_ball_k)
+    return smc_graph(nb, cfg.smc_w_knn, cfg.smc_w_ball)
 
 
 def trace_terms(trace: Trace, terms: dict[str, LossTerm], frame: int | None = None) -> None:

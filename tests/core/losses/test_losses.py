@@ -1,5 +1,6 @@
 """Known answers for every loss term, and scalar == documented reduction of per-point."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -7,7 +8,8 @@ import pytest
 import torch
 
 from semanticflow_core.geometry import rot_zyx
-from semanticflow_core.losses.common import neighbours, reduce
+from semanticflow_core.losses.common import reduce
+from semanticflow_core.losses.neighbourhoods import smc_graph, smc_neighbourhoods
 from semanticflow_core.losses.seflow import (
     chamfer_loss,
     cluster_flow_loss,
@@ -18,9 +20,9 @@ from semanticflow_core.losses.seflow import (
 from semanticflow_core.losses.semantic import (
     balanced_focal_loss,
     dom_loss,
+    kabsch,
     rigid_loss,
     smoothness_loss,
-    weighted_kabsch,
 )
 
 T = torch.tensor
@@ -81,108 +83,193 @@ def test_cluster_flow_pulls_to_the_moved_neighbour():
 
 
 def test_balanced_focal_by_hand():
-    logits = T([[0.0, 0.0], [math.log(3.0), 0.0]])  # p_fg = 0.5 ; p_bg = 0.75
-    fg = T([True, False])
-    a = 0.25 * 0.5**2 * -math.log(0.5)
-    b = 0.75 * 0.25**2 * -math.log(0.75)
-    term = _check_reduction(balanced_focal_loss(logits, fg, alpha=0.25, gamma=2.0, beta=0.0))
-    assert term.value.item() == pytest.approx((a + b) / 2, rel=1e-5)
-    # Effective-number weights with β = 0.9: one foreground point, three background.
-    logits4 = torch.cat([logits, logits[1:], logits[1:]])
-    fg4 = T([True, False, False, False])
-    w_fg, w_bg = 0.1 / (1 - 0.9), 0.1 / (1 - 0.9**3)
-    want = (w_fg * a + 3 * w_bg * b) / (w_fg + 3 * w_bg)
-    term4 = balanced_focal_loss(logits4, fg4, alpha=0.25, gamma=2.0, beta=0.9)
-    assert term4.value.item() == pytest.approx(want, rel=1e-5)
+    # Three points; p_bg = σ(m⁰) = 0.5, 0.75, 0.25; y = 1, 0, 1 (in a cluster or not).
+    logits = T([[0.0, 5.0], [math.log(3.0), -2.0], [-math.log(3.0), 7.0]], requires_grad=True)
+    fg = T([True, False, True])
+    term = _check_reduction(balanced_focal_loss(logits, fg, alpha=1.0, gamma=2.0, beta=0.75))
+    a = 0.75 * (1 - 0.5) ** 2 * -math.log(0.5)  # fg point, p_fg = 0.5
+    b = 0.25 * (1 - 0.75) ** 2 * -math.log(0.75)  # bg point, p_bg = 0.75
+    c = 0.75 * (1 - 0.75) ** 2 * -math.log(0.75)  # fg point, p_fg = 0.75
+    assert term.value.item() == pytest.approx((a + b + c) / 3, rel=1e-6)
+    assert term.per_point.tolist() == pytest.approx([a, b, c], rel=1e-6)
+    # σ on the background logit alone: the object slots get no gradient from L_BF.
+    term.value.backward()
+    assert (logits.grad[:, 0] != 0).all() and (logits.grad[:, 1:] == 0).all()
+    # α scales both terms; β = 0.5 weighs them equally.
+    half = balanced_focal_loss(logits.detach(), fg, alpha=2.0, gamma=2.0, beta=0.5)
+    want = 2 * 0.5 / 0.75 * (a + c) + 2 * 0.5 / 0.25 * b
+    assert half.value.item() == pytest.approx(want / 3, rel=1e-6)
 
 
 def _rigid(points, R, t):
     return points @ R.T + t
 
 
-def test_rigid_loss_is_zero_for_rigid_objects_and_not_for_mixed_masks():
+def test_rigid_loss_zero_for_a_rigid_object_despite_background_probability():
     rng = np.random.default_rng(1)
     a = torch.from_numpy(rng.uniform(-2, 2, (60, 3)).astype(np.float32))
-    b = torch.from_numpy(rng.uniform(8, 12, (60, 3)).astype(np.float32))
-    Ra = torch.from_numpy(rot_zyx(0.3, 0.0, 0.0).astype(np.float32))
-    flow = torch.cat([_rigid(a, Ra, T([1.0, 0, 0])) - a, b * 0 + T([0.0, 2.0, 0])])
-    pc0 = torch.cat([a, b])
-    logits = torch.full((120, 4), -20.0)
-    logits[:60, 1] = 20.0
-    logits[60:, 2] = 20.0
-    term = _check_reduction(rigid_loss(pc0, flow, logits))
-    assert term.value.item() < 1e-4
-    assert rigid_loss(pc0, flow, torch.zeros(120, 4)).value.item() > 0.1
+    Ra = torch.from_numpy(rot_zyx(0.3, 0.05, 0.0).astype(np.float32))
+    flow = _rigid(a, Ra, T([1.0, 0.5, 0.0])) - a
+    # softmax = [0.3, 0.7]: background probability 0.3, labelled slot 1 by argmax.
+    logits = T([[math.log(0.3), math.log(0.7)]]).expand(60, 2)
+    labels = logits.argmax(dim=1)
+    term = _check_reduction(rigid_loss(a, flow, labels, num_classes=2))
+    assert term.value.item() == pytest.approx(0.0, abs=1e-5)
+    assert term.counted.all()
+
+
+def test_rigid_loss_by_hand_for_a_non_rigid_flow():
+    # Four points scaled by 2: the best rigid fit is the identity, each residual ‖p‖ = 1.
+    sq = T([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]])
+    flow = sq.clone().requires_grad_(True)  # p + F = 2p
+    labels = T([1, 1, 1, 1])
+    term = _check_reduction(rigid_loss(sq, flow, labels, num_classes=3))
+    assert term.value.item() == pytest.approx(4 / (4 * 2), abs=1e-6)  # Σ / (N·(C−1))
+    assert term.per_point.tolist() == pytest.approx([1.0] * 4, abs=1e-6)
+    term.value.backward()  # the gradient reaches F̂: pull each point back toward p
+    np.testing.assert_allclose(flow.grad.numpy(), sq.numpy() / 8, atol=1e-6)
+
+
+def test_rigid_loss_background_and_small_slots_never_count():
+    rng = np.random.default_rng(2)
+    pts = torch.from_numpy(rng.uniform(-3, 3, (20, 3)).astype(np.float32))
+    wild = torch.from_numpy(rng.normal(size=(20, 3)).astype(np.float32))  # not rigid at all
+    background = rigid_loss(pts, wild, torch.zeros(20, dtype=torch.long), num_classes=4)
+    assert background.value.item() == 0.0 and not background.counted.any()
+    labels = torch.zeros(20, dtype=torch.long)
+    labels[:2] = 2  # two points: too few for a fit
+    labels[5:12] = 3
+    term = _check_reduction(rigid_loss(pts, wild, labels, num_classes=4))
+    assert term.counted.tolist() == [i in range(5, 12) for i in range(20)]
+    assert term.value.item() > 0
 
 
 def test_kabsch_fixes_reflections():
     rng = np.random.default_rng(2)
     flat = torch.from_numpy(np.c_[rng.normal(size=(50, 2)), np.zeros(50)].astype(np.float32))
     R_true = torch.from_numpy(rot_zyx(0.5, 0.2, 0.1).astype(np.float32))
-    R, t = weighted_kabsch(flat, flat @ R_true.T, torch.ones(1, 50))
+    R, t = kabsch(flat, flat @ R_true.T, torch.ones(1, 50))
     assert torch.linalg.det(R[0]).item() == pytest.approx(1.0, abs=1e-4)
     assert torch.allclose(R[0], R_true, atol=1e-4)
 
 
-def test_smoothness_zero_for_constant_and_separated_masks():
-    rng = np.random.default_rng(3)
-    a = rng.normal([0, 0, 0], 0.3, (80, 3))
-    b = rng.normal([20, 0, 0], 0.3, (80, 3))
-    pc0 = torch.from_numpy(np.concatenate([a, b]).astype(np.float32))
-    term = _check_reduction(smoothness_loss(pc0, torch.zeros(160, 5)))
-    assert term.value.item() == pytest.approx(0.0, abs=1e-6)
-    logits = torch.full((160, 5), -20.0)
-    logits[:80, 1] = 20.0
-    logits[80:, 3] = 20.0
-    assert smoothness_loss(pc0, logits).value.item() < 1e-6
-    noisy = torch.from_numpy(rng.normal(size=(160, 5)).astype(np.float32)) * 5
-    assert smoothness_loss(pc0, noisy).value.item() > 0.5
+def test_smc_neighbourhoods_by_hand():
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]], np.float32)
+    nb = smc_neighbourhoods(pts, k=1, radius=1.5, ball_k=2)
+    assert nb.knn.tolist() == [[1], [0], [1]]
+    # Within 1.5 m: 0 <-> 1 only; unused slots hold the point itself and are not real.
+    assert nb.ball_ok.tolist() == [[True, False], [True, False], [False, False]]
+    assert nb.ball.tolist() == [[1, 0], [0, 1], [2, 2]]
+    # Fewer points than k: the missing neighbours are the point itself.
+    two = smc_neighbourhoods(pts[:2], k=3, radius=1.5, ball_k=2)
+    assert two.knn.tolist() == [[1, 0, 0], [0, 1, 1]]
 
 
-def test_neighbours_match_brute_force():
+def test_smc_by_hand_on_three_points():
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]], np.float32)
+    nb = smc_neighbourhoods(pts, k=1, radius=1.5, ball_k=2)
+    probs = T([[0.9, 0.1], [0.5, 0.5], [0.1, 0.9]])
+    logits = probs.log().requires_grad_(True)
+    graph = smc_graph(nb, w_knn=1.0, w_ball=2.0)
+    term = _check_reduction(smoothness_loss(logits, graph))
+    d01 = 0.4**2 + 0.4**2  # ‖m0 − m1‖² = ‖m2 − m1‖² = 0.32
+    want = [d01 + 2 * d01, d01 + 2 * d01, d01]  # point 2 has no ball neighbour
+    assert term.per_point.tolist() == pytest.approx(want, rel=1e-5)
+    assert term.value.item() == pytest.approx(sum(want) / 3, rel=1e-5)
+    term.value.backward()
+    assert (logits.grad.abs().sum(dim=1) > 0).all()
+    # A constant mask is perfectly smooth.
+    flat = smoothness_loss(torch.zeros(3, 2), graph)
+    assert flat.value.item() == 0.0
+
+
+def test_smc_neighbourhoods_match_brute_force():
     rng = np.random.default_rng(4)
-    pts = torch.from_numpy(rng.uniform(0, 6, (500, 3)).astype(np.float32))
-    idx, ok = neighbours(pts, k=8, radius=1.0, chunk=64)
-    d = torch.cdist(pts, pts)
+    pts = rng.uniform(0, 6, (500, 3)).astype(np.float32)
+    nb = smc_neighbourhoods(pts, k=6, radius=0.8, ball_k=10)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    np.fill_diagonal(d, np.inf)
     for i in range(0, 500, 37):
-        want = set(
-            torch.topk(d[i], 8, largest=False)
-            .indices[d[i][torch.topk(d[i], 8, largest=False).indices] <= 1.0]
-            .tolist()
-        )
-        assert set(idx[i][ok[i]].tolist()) == want
+        order = np.argsort(d[i])
+        assert set(nb.knn[i]) == set(order[:6])
+        within = [j for j in order[:10] if d[i, j] <= 0.8]
+        assert set(nb.ball[i][nb.ball_ok[i]]) == set(within)
 
 
-def test_dom_by_hand():
-    pc0 = T([[0.0, 0, 0], [10.0, 0, 0]])
-    same = torch.full((2, 3), -20.0)
-    same[:, 1] = 20.0
+def test_dom_by_hand_on_four_points():
+    pc0 = T([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [10.0, 0, 0]])
+    big = -1e9
+    logits = T([[0.0, 0.0, big], [0.0, big, 0.0], [big, 0.0, 0.0], [0.0, big, 0.0]])
+    logits.requires_grad_(True)
+    fg = T([True, True, True, True])
     g = torch.Generator().manual_seed(0)
-    term = _check_reduction(dom_loss(pc0, same, T([True, True]), delta_m=5.0, generator=g))
-    assert term.value.item() == pytest.approx(1.0, abs=1e-5)  # same instance: cos = 1
-    apart = same.clone()
-    apart[1, 1], apart[1, 2] = -20.0, 20.0
-    term = dom_loss(pc0, apart, T([True, True]), delta_m=5.0, generator=g)
-    assert term.value.item() == pytest.approx(0.0, abs=1e-5)
-    near = dom_loss(pc0 * 0.1, apart, T([True, True]), delta_m=5.0, generator=g)
-    assert near.value.item() == 1.0 and not near.counted.any()  # L_min, nothing counted
+    # δ = 9.5: only the pair (0, 3) is farther apart. m0 = [½, ½, 0], m3 = [½, 0, ½].
+    term = _check_reduction(dom_loss(pc0, logits, fg, delta_m=9.5, generator=g))
+    assert term.value.item() == pytest.approx(0.5, abs=1e-6)
+    assert term.counted.tolist() == [True, False, False, True]
+    term.value.backward()
+    assert (logits.grad[[0, 3]].abs().sum(dim=1) > 0).all()
+    assert (logits.grad[[1, 2]] == 0).all()
+    # δ = 8.5: pairs (0,3), (1,3) (cos 1) -> (0.5 + 1) / 2. Background points never count.
+    two = dom_loss(pc0, logits.detach(), fg, delta_m=8.5, generator=g)
+    assert two.value.item() == pytest.approx(0.75, abs=1e-6)
+    not_fg = dom_loss(pc0, logits.detach(), T([True, True, True, False]), 9.5, generator=g)
+    assert not_fg.value.item() == 1.0 and not not_fg.counted.any()  # L_min, no pair
 
 
-def test_gradients_flow_through_every_term():
+def _grad_where(term_fn, *inputs):
+    for x in inputs:
+        x.grad = None
+    term_fn().value.backward()
+    return [
+        torch.zeros(len(x), dtype=torch.bool) if x.grad is None else x.grad.abs().sum(dim=1) > 0
+        for x in inputs
+    ]
+
+
+def test_each_term_alone_gives_gradient_where_it_should():
+    """A term that lost its gradient (a detach, a constant) fails here by itself."""
+    from semanticflow_core.losses import PRESETS, LossInputs, loss_terms
+
     rng = np.random.default_rng(5)
-    pc0 = torch.from_numpy(rng.uniform(-5, 5, (200, 3)).astype(np.float32))
-    pc1 = pc0 + 0.3
-    flow = torch.zeros(200, 3, requires_grad=True)
-    logits = torch.zeros(200, 6, requires_grad=True)
-    fg = torch.from_numpy(rng.random(200) < 0.3)
-    total = (
-        chamfer_loss(pc0 + flow, pc1).value
-        + rigid_loss(pc0, flow + 0.1, logits).value
-        + balanced_focal_loss(logits, fg).value
-        + smoothness_loss(pc0, logits + flow[:, :1]).value
-    )
-    total.backward()
-    assert flow.grad.abs().sum() > 0 and logits.grad.abs().sum() > 0
+    n = 240
+    pc0 = torch.from_numpy(rng.uniform(-6, 6, (n, 3)).astype(np.float32))
+    dyn = torch.zeros(n, dtype=torch.bool)
+    dyn[:60] = True
+    cluster = torch.where(dyn, 1, 0)
+    cluster[30:60] = 2
+    pc1 = pc0.clone()
+    pc1[:60] += T([0.8, 0.0, 0.0])
+    x = LossInputs(pc0, pc1, torch.zeros_like(pc0), dyn, dyn, cluster)
+    flow = (0.05 * torch.from_numpy(rng.normal(size=(n, 3)).astype(np.float32))).requires_grad_()
+    logits = torch.zeros(n, 4)
+    logits[:30, 1] = 3.0  # two predicted objects, the rest background
+    logits[30:60, 2] = 3.0
+    logits = (logits + torch.from_numpy(rng.normal(size=(n, 4)).astype(np.float32))).detach()
+    logits.requires_grad_(True)
+    g = torch.Generator().manual_seed(0)
+    cfg = dataclasses.replace(PRESETS["full"], dom_delta_m=1.0)
+    expect = {  # term: (points whose flow gets a gradient, points whose logits do)
+        "chamfer": ("all", None),
+        "dynamic_chamfer": (dyn, None),
+        "static": (~dyn, None),
+        "cluster": (dyn, None),
+        "bf": (None, "all"),
+        "rigid": (logits.argmax(dim=1) > 0, None),
+        "smc": (None, "all"),
+        "dom": (None, cluster > 0),
+    }
+    for name, (want_flow, want_logits) in expect.items():
+        gf, gl = _grad_where(
+            lambda name=name: loss_terms(x, flow, logits, cfg, g)[name], flow, logits
+        )
+        for got, want in ((gf, want_flow), (gl, want_logits)):
+            if want is None:
+                assert not got.any(), name
+            elif isinstance(want, str):
+                assert got.float().mean() > 0.9, name  # (a few chamfer pairs are truncated)
+            else:
+                assert got[want].float().mean() > 0.9 and not got[~want].any(), name
 
 
 def test_presets_are_the_ablation_rows_and_the_total_sums_weighted_terms():
