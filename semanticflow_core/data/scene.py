@@ -116,14 +116,17 @@ class Scene:
             raise IndexError(f"frame {i} out of range for {len(self)} frames")
         return self._h5()[self._keys[i]]
 
-    def frame(self, i: int) -> Frame:
-        """Read and validate frame ``i`` (negative indices count from the end)."""
+    def frame(self, i: int, only: tuple[str, ...] | None = None) -> Frame:
+        """Read and validate frame ``i`` (negative indices count from the end); ``only``
+        names the HDF5 keys to read besides ``lidar`` (default: every known key)."""
         g = self._group(i)
         where = f"{self.path} [frame {self._keys[i]}]"
         if "lidar" not in g:
             raise InputError(where, "missing the 'lidar' dataset")
         values: dict[str, Any] = {}
         for key, (field, dtype) in _KEYS.items():
+            if only is not None and key != "lidar" and key not in only:
+                continue
             if key in g:
                 try:
                     values[field] = np.asarray(g[key][()], dtype=dtype)

@@ -16,10 +16,16 @@ def scatter_mean(values: Tensor, index: Tensor, size: int) -> Tensor:
 def voxel_ids(points: Tensor, batch: Tensor, voxel: float) -> tuple[Tensor, int]:
     """Eq. 2: v = ⌊p / Δ⌋ per point, made unique per sample. Returns (N,) ids in
     0..V−1 and V."""
+    if len(points) == 0:
+        return torch.zeros(0, dtype=torch.long, device=points.device), 0
     ijk = torch.floor(points / voxel).long()
-    key = torch.cat([batch[:, None], ijk], dim=1)
-    _, inverse = torch.unique(key, dim=0, return_inverse=True)
-    return inverse, int(inverse.max()) + 1 if len(inverse) else 0
+    ijk = ijk - ijk.min(dim=0).values  # >= 0
+    span = ijk.max(dim=0).values + 1
+    # One int64 key per point (batch, i, j, k in mixed radix): a 1-D unique is a sort,
+    # where unique(dim=0) compares rows one by one (160 ms for 30k points).
+    key = ((batch * span[0] + ijk[:, 0]) * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
+    _, inverse = torch.unique(key, return_inverse=True)
+    return inverse, int(inverse.max()) + 1
 
 
 def pillar_index(

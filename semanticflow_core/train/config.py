@@ -24,9 +24,26 @@ class TrainConfig(Config):
     supervised: bool = param(
         False, "SemanticFlow_sup: train on ground-truth flow and instances instead of pseudo-labels"
     )
+    supervised_balance: str = param(
+        "three_way",
+        "supervised EPE: three_way (BS, FS, FD each averaged, then summed), dynamic "
+        "(static, dynamic), or mean (one mean, where background points dominate)",
+    )
     steps: int = param(300, "optimizer steps", lo=1, hi=10**8)
     batch_size: int = param(2, "frame pairs per step (per process under DDP)", lo=1, hi=256)
-    lr: float = param(2e-3, "Adam learning rate", lo=1e-7, hi=1.0)
+    lr: float = param(2e-3, "Adam learning rate (peak, after the warm-up)", lo=1e-7, hi=1.0)
+    lr_schedule: str = param("cosine", "schedule after the warm-up: constant or cosine")
+    warmup_steps: int = param(20, "linear learning-rate warm-up steps", lo=0, hi=10**8)
+    lr_final: float = param(
+        0.05, "cosine: the final learning rate as a fraction of lr", lo=0.0, hi=1.0
+    )
+    workers: int = param(
+        1,
+        "DataLoader worker processes that read pairs and build L_SMC's neighbourhoods "
+        "while the model trains (0 = in the training process)",
+        lo=0,
+        hi=64,
+    )
     weight_decay: float = param(0.0, "Adam weight decay", lo=0.0, hi=1.0)
     grad_clip: float = param(10.0, "gradient norm clip (0 = off)", lo=0.0, hi=1e6)
     seed: int = param(0, "seed of weights, data order and sampled loss pairs", lo=0, hi=2**31 - 1)
@@ -52,13 +69,21 @@ class TrainConfig(Config):
         default_factory=CoarseConfig, metadata={"doc": "pseudo-labels"}
     )
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise InputError("TrainConfig.lr_schedule", "must be constant or cosine")
+        if self.supervised_balance not in ("mean", "dynamic", "three_way"):
+            raise InputError("TrainConfig.supervised_balance", "must be mean, dynamic or three_way")
+
 
 def _ablation(loss: str) -> TrainConfig:
     return TrainConfig(preset=loss, loss=LOSS_PRESETS[loss])
 
 
 PRESETS: dict[str, TrainConfig] = {
-    "tiny": TrainConfig(),
+    # The shipped model's recipe: 48 short simulated scenes, 1000 steps (docs/model.md).
+    "tiny": TrainConfig(steps=1000, checkpoint_every=200, log_every=1),
     "paper": TrainConfig(
         preset="paper",
         model=MODEL_PRESETS["paper"],

@@ -11,13 +11,18 @@ import numpy as np
 import torch
 
 from ..coarse.config import CoarseConfig
+from ..coarse.ground import ground_mask
 from ..coarse.labels_file import default_labels_path, open_labels, up_to_date, write_labels
 from ..coarse.pipeline import label_scene
 from ..data.scene import Scene
 from ..errors import InputError
-from ..losses.total import LossInputs
+from ..geometry import transform_points
+from ..losses.neighbourhoods import SmcGraph
+from ..losses.seflow import cluster_targets
+from ..losses.total import LossInputs, smc_graph_for
 from ..model.network import ModelBatch
 from .config import TrainConfig
+from .pair_cache import entry_path, load_sample
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,10 @@ class TrainSample:
     gt_flow: np.ndarray | None = None
     gt_valid: np.ndarray | None = None
     gt_instance: np.ndarray | None = None
+    gt_foreground: np.ndarray | None = None  # (N,) bool: a foreground category
+    smc: SmcGraph | None = None  # L_SMC's neighbour graph of pc0, built once per pair
+    cluster_target: np.ndarray | None = None  # (N, 3) SeFlow's cluster-flow targets
+    cluster_has: np.ndarray | None = None  # (N,) bool: the point has a target
 
 
 def scene_files(data: Path) -> list[Path]:
@@ -71,10 +80,19 @@ def prepare_labels(
 
 
 class TrainingPairs(torch.utils.data.Dataset):
-    def __init__(self, scenes: list[Path], labels: list[Path], cfg: TrainConfig):
+    """Every pair of the scenes with its supervision. With ``cache`` (a folder that
+    :func:`~.pair_cache.prepare_pairs` filled) items are read from it; otherwise, and for
+    a pair missing there, they are computed from the scene (:meth:`compute`)."""
+
+    def __init__(
+        self, scenes: list[Path], labels: list[Path], cfg: TrainConfig, cache: Path | None = None
+    ):
         self.cfg = cfg
+        self.cache = cache
         self.scenes = [Scene(p) for p in scenes]
-        self.labels = [open_labels(p, s) for p, s in zip(labels, self.scenes, strict=True)]
+        if cfg.supervised:
+            labels = []  # supervision and ground come from the scenes themselves
+        self.labels = [open_labels(p, s) for p, s in zip(labels, self.scenes, strict=False)]
         self.index = [(k, i) for k, s in enumerate(self.scenes) for i in range(s.num_pairs)]
         if not self.index:
             raise InputError(scenes[0], "no frame pairs to train on")
@@ -88,13 +106,31 @@ class TrainingPairs(torch.utils.data.Dataset):
             keep &= (np.abs(points[:, :2]) < self.cfg.data.range_m).all(axis=1)
         return keep
 
-    def __getitem__(self, k: int) -> TrainSample:
+    def cached_path(self, k: int, folder: Path) -> Path:
         s, i = self.index[k]
-        pair = self.scenes[s].pair(i)
-        lab0 = self.labels[s].frame(i, pair.frame0.num_points)
-        lab1 = self.labels[s].frame(i + 1, pair.frame1.num_points)
-        f0, f1 = pair.frame0, pair.frame1
-        k0, k1 = self._keep(f0.points, lab0.ground), self._keep(f1.points, lab1.ground)
+        return entry_path(folder, self.scenes[s].path.name, i)
+
+    def __getitem__(self, k: int) -> TrainSample:
+        if self.cache is not None:
+            path = self.cached_path(k, self.cache)
+            if path.is_file():
+                return load_sample(path, TrainSample)
+        return self.compute(k)
+
+    def compute(self, k: int) -> TrainSample:
+        """Pair ``k`` from its scene and labels (what the cache holds)."""
+        s, i = self.index[k]
+        scene = self.scenes[s]
+        if self.cfg.supervised:  # ground truth needs no pseudo-labels; ground as labelled
+            pair = scene.pair(i)
+            f0, f1 = pair.frame0, pair.frame1
+            g0, g1 = (ground_mask(f, self.cfg.coarse.ground) for f in (f0, f1))
+        else:  # the pseudo-labels bring ground and ego motion: read the points alone
+            f0, f1 = scene.frame(i, only=()), scene.frame(i + 1, only=())
+            lab0 = self.labels[s].frame(i, f0.num_points)
+            lab1 = self.labels[s].frame(i + 1, f1.num_points)
+            g0, g1 = lab0.ground, lab1.ground
+        k0, k1 = self._keep(f0.points, g0), self._keep(f1.points, g1)
         if self.cfg.supervised:
             if f0.flow is None or pair.ego_motion is None:
                 raise InputError(self.scenes[s].path, "supervised training needs ground truth")
@@ -110,15 +146,30 @@ class TrainingPairs(torch.utils.data.Dataset):
                 f0.flow[k0],
                 f0.valid_flow_mask()[k0],
                 None if f0.instance_id is None else f0.instance_id[k0],
+                None if f0.category is None else f0.category[k0] > 0,
             )
         ego = lab0.ego_motion if lab0.ego_motion is not None else np.eye(4)
+        pc0, pc1 = f0.points[k0], f1.points[k1]
+        dyn1, cluster0 = lab1.dufo[k1].astype(bool), lab0.cluster[k0]
+        loss = self.cfg.loss
+        # What depends only on the fixed points is made here, in a DataLoader worker.
+        smc = smc_graph_for(pc0, loss) if loss.smc > 0 else None
+        target = has = None
+        if loss.cluster > 0:
+            t = torch.from_numpy
+            ego_flow = (transform_points(ego, pc0) - pc0).astype(np.float32)
+            tt, th = cluster_targets(t(pc0), t(ego_flow), t(pc1), t(cluster0), t(dyn1))
+            target, has = tt.numpy(), th.numpy()
         return TrainSample(
-            f0.points[k0],
-            f1.points[k1],
+            pc0,
+            pc1,
             ego,
             lab0.dufo[k0].astype(bool),
-            lab1.dufo[k1].astype(bool),
-            lab0.cluster[k0],
+            dyn1,
+            cluster0,
+            smc=smc,
+            cluster_target=target,
+            cluster_has=has,
         )
 
 
@@ -150,6 +201,9 @@ def pack(samples: list[TrainSample], device: torch.device | str = "cpu"):
                 t(s.dyn0, torch.bool),
                 t(s.dyn1, torch.bool),
                 t(s.cluster0, torch.long),
+                s.smc,
+                None if s.cluster_target is None else t(s.cluster_target),
+                None if s.cluster_has is None else t(s.cluster_has, torch.bool),
             )
         )
         offset += n

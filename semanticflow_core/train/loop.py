@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -23,7 +24,6 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 
 from ..atomic import atomic_path
 from ..errors import InputError
@@ -31,7 +31,9 @@ from ..losses.total import loss_terms, total
 from ..model.network import SemanticFlowNet
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .data import TrainingPairs, TrainSample, pack, prepare_labels, scene_files
+from .data import TrainingPairs, pack, prepare_labels, scene_files
+from .pair_cache import cache_folder, prepare_pairs
+from .supervised import supervised_terms
 
 
 @dataclass(frozen=True)
@@ -55,18 +57,33 @@ def sample_index(seed: int, g: int, n: int) -> int:
     return int(torch.randperm(n, generator=torch.Generator().manual_seed(seed + epoch))[k])
 
 
-def supervised_terms(logits, flow, s: TrainSample, device) -> dict[str, torch.Tensor]:
-    """EPE to the ground-truth flow on valid points, and cross-entropy of the mask logits
-    against instance slots: background 0, the frame's instances 1..C−1 in id order
-    (wrapping when there are more instances than slots)."""
-    gt = torch.as_tensor(s.gt_flow, device=device)
-    valid = torch.as_tensor(s.gt_valid, device=device)
-    epe = torch.linalg.vector_norm(flow - gt, dim=1)[valid].mean()
-    inst = torch.as_tensor(s.gt_instance if s.gt_instance is not None else 0, device=device)
-    ids, slot = torch.unique(inst, return_inverse=True)
-    c = logits.shape[1]
-    target = torch.where(inst > 0, 1 + (slot - int(ids[0] == 0)) % (c - 1), 0)
-    return {"epe": epe, "mask_ce": F.cross_entropy(logits, target.long())}
+def lr_factor(cfg: TrainConfig, step: int) -> float:
+    """The learning rate at ``step`` as a fraction of ``cfg.lr``: a linear warm-up over
+    ``warmup_steps``, then constant or a cosine decay to ``lr_final`` · lr at the end."""
+    if step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    if cfg.lr_schedule == "constant":
+        return 1.0
+    span = max(1, cfg.steps - cfg.warmup_steps)
+    done = min(1.0, (step - cfg.warmup_steps) / span)
+    return cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * done))
+
+
+class StepBatches(torch.utils.data.Sampler):
+    """The pair indices of each step from ``start`` on (see :func:`sample_index`), so a
+    DataLoader's workers prefetch exactly the pairs the loop would read itself."""
+
+    def __init__(self, cfg: TrainConfig, n: int, start: int, world: int, rank: int):
+        self.cfg, self.n, self.start, self.world, self.rank = cfg, n, start, world, rank
+
+    def __len__(self) -> int:
+        return self.cfg.steps - self.start
+
+    def __iter__(self):
+        b = self.cfg.batch_size
+        for step in range(self.start, self.cfg.steps):
+            first = step * b * self.world + self.rank * b
+            yield [sample_index(self.cfg.seed, first + j, self.n) for j in range(b)]
 
 
 def train(
@@ -78,12 +95,14 @@ def train(
     progress: Callable[[int, int, dict], None] | None = None,
     message: Callable[[str], None] | None = None,
     on_step: Callable[[int, SemanticFlowNet], None] | None = None,
+    prepare_progress: Callable[[int, int], None] | None = None,
 ) -> TrainResult:
     """Train per ``cfg`` on the scenes in ``data`` into ``run_dir``.
 
     ``progress(step, steps, logs)`` gets every step's loss terms; ``on_step(step, model)``
     (rank 0 only) may look at the model after the step, e.g. a live view predicting a
-    validation frame; it must leave the model as it found it.
+    validation frame; it must leave the model as it found it. ``prepare_progress(done,
+    total)`` follows the pair cache being built (:mod:`.pair_cache`).
     """
     rank, world = _dist()
     device = device or (
@@ -104,11 +123,22 @@ def train(
         raise InputError(run_dir, "already holds a run; use --resume or another --out")
 
     scenes = scene_files(Path(data))
-    labels = prepare_labels(scenes, cfg.coarse, run_dir / "labels", message) if rank == 0 else []
-    if world > 1:  # the other ranks wait for rank 0's labels, then reuse them
-        dist.barrier()
-        labels = labels or prepare_labels(scenes, cfg.coarse, run_dir / "labels")
+    labels: list[Path] = []
+    if not cfg.supervised:  # SemanticFlow_sup learns from ground truth, not pseudo-labels
+        if rank == 0:
+            labels = prepare_labels(scenes, cfg.coarse, run_dir / "labels", message)
+        if world > 1:  # the other ranks wait for rank 0's labels, then reuse them
+            dist.barrier()
+            labels = labels or prepare_labels(scenes, cfg.coarse, run_dir / "labels")
     dataset = TrainingPairs(scenes, labels, cfg)
+    cache = cache_folder(run_dir, cfg, dataset.scenes)
+    if rank == 0:
+        if message:
+            message(f"caching the fixed per-pair inputs in {cache}")
+        prepare_pairs(dataset, cache, cfg.workers, prepare_progress)
+    if world > 1:
+        dist.barrier()
+    dataset.cache = cache
 
     torch.use_deterministic_algorithms(cfg.deterministic, warn_only=True)
     torch.manual_seed(cfg.seed)
@@ -124,12 +154,17 @@ def train(
         _truncate_metrics(run_dir / "metrics.jsonl", start)
 
     loss_value = float("nan")
-    for step in range(start, cfg.steps):
-        t0 = time.perf_counter()
-        first = step * cfg.batch_size * world + rank * cfg.batch_size
-        samples = [
-            dataset[sample_index(cfg.seed, first + j, len(dataset))] for j in range(cfg.batch_size)
-        ]
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_sampler=StepBatches(cfg, len(dataset), start, world, rank),
+        collate_fn=list,
+        num_workers=cfg.workers,
+        prefetch_factor=2 if cfg.workers else None,
+    )
+    t0 = time.perf_counter()
+    for step, samples in enumerate(loader, start=start):
+        for group in opt.param_groups:  # a function of the step: resume needs no state
+            group["lr"] = cfg.lr * lr_factor(cfg, step)
         mb, inputs = pack(samples, device)
         out = net(mb)
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step * 101 + rank)
@@ -140,7 +175,7 @@ def train(
             flow, logits = out.flow[offset : offset + n], out.logits[offset : offset + n]
             offset += n
             if cfg.supervised:
-                terms = supervised_terms(logits, flow, s, device)
+                terms = supervised_terms(logits, flow, s, device, cfg.supervised_balance)
                 losses.append(sum(terms.values()))
                 values = {k: v.detach().item() for k, v in terms.items()}
             else:
@@ -156,14 +191,22 @@ def train(
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         opt.step()
         loss_value = loss.detach().item()
-        logs = {"step": step + 1, "total": loss_value, **logs, "seconds": time.perf_counter() - t0}
+        now = time.perf_counter()
+        logs = {
+            "step": step + 1,
+            "total": loss_value,
+            **logs,
+            "lr": opt.param_groups[0]["lr"],
+            "seconds": now - t0,
+        }
+        t0 = now
         if rank == 0:
             if (step + 1) % cfg.log_every == 0:
                 with open(run_dir / "metrics.jsonl", "a") as f:
                     f.write(json.dumps(logs) + "\n")
             if (step + 1) % cfg.checkpoint_every == 0 or step + 1 == cfg.steps:
-                save_checkpoint(run_dir / f"ckpt_{step + 1:06d}.pt", cfg, step + 1, model, opt)
-                save_checkpoint(last, cfg, step + 1, model, opt)
+                for path in (run_dir / f"ckpt_{step + 1:06d}.pt", last):
+                    save_checkpoint(path, cfg, step + 1, model, opt)
         if progress:
             progress(step + 1, cfg.steps, logs)
         if on_step and rank == 0:

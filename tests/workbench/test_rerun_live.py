@@ -22,7 +22,7 @@ from workbench.rerun_log.config import LogConfig
 from workbench.rerun_log.layers import arrow_selection, arrow_vectors
 from workbench.rerun_log.readback import read_recording
 
-CONFIG = {"steps": 2, "batch_size": 1, "loss": {"smc_points": 256, "dom_pairs": 1000}}
+CONFIG = {"steps": 2, "batch_size": 1, "loss": {"dom_points": 256}}
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ CONFIG = {
     "steps": 2,
     "batch_size": 1,
     "checkpoint_every": 1,
-    "loss": {"smc_points": 256, "dom_pairs": 1000},
+    "loss": {"dom_points": 256},
 }
 
 

@@ -19,7 +19,7 @@ FAST = dataclasses.replace(
     steps=4,
     batch_size=1,
     checkpoint_every=2,
-    loss=dataclasses.replace(LOSSES["full"], smc_points=512, dom_pairs=2000),
+    loss=dataclasses.replace(LOSSES["full"], dom_points=512),
 )
 
 

@@ -1,0 +1,106 @@
+"""The pair cache: what a training step needs that depends only on the fixed points.
+
+A pair's cropped points, its pseudo-labels (or ground truth), SeFlow's cluster-flow
+targets and L_SMC's neighbour graph never change during a run, yet building them takes
+about 70 ms a pair (the KD-tree searches, the HDF5 reads), more than a tenth of a step.
+:func:`prepare_pairs` builds each once, before training, into one ``.npz`` per pair under
+``RUN_DIR/pairs-<digest>/``, beside the run's labels; the training dataset then only
+reads them. The digest covers everything the cached values depend on (the crop, the loss
+parameters, the coarse config, supervised or not, and each scene's fingerprint), so a
+changed config or scene never reads a stale entry. Files are written atomically, and a
+run resumed after an interruption reuses every finished entry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..atomic import atomic_path
+from ..coarse.labels_file import scene_fingerprint
+from ..losses.neighbourhoods import SmcGraph
+from .config import TrainConfig
+
+
+def cache_folder(run_dir: Path, cfg: TrainConfig, scenes) -> Path:
+    """``RUN_DIR/pairs-<digest>`` for this config and these (open) scenes."""
+    key = {
+        "data": cfg.data.to_dict(),
+        "loss": cfg.loss.to_dict(),
+        "coarse": cfg.coarse.to_dict(),
+        "supervised": cfg.supervised,
+        "scenes": [[s.path.name, scene_fingerprint(s)] for s in scenes],
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    return Path(run_dir) / f"pairs-{digest}"
+
+
+def entry_path(folder: Path, scene_name: str, i: int) -> Path:
+    return folder / f"{Path(scene_name).stem}_{i:05d}.npz"
+
+
+def save_sample(path: Path, sample) -> None:
+    """One :class:`~.data.TrainSample` as an uncompressed ``.npz`` (atomically)."""
+    arrays = {}
+    for f in fields(sample):
+        value = getattr(sample, f.name)
+        if isinstance(value, SmcGraph):
+            arrays["smc_cols"], arrays["smc_weights"] = value.cols, value.weights
+        elif value is not None:
+            arrays[f.name] = value
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def load_sample(path: Path, cls):
+    """The sample :func:`save_sample` wrote, as ``cls`` (a TrainSample)."""
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    smc = None
+    if "smc_cols" in arrays:
+        smc = SmcGraph(arrays.pop("smc_cols"), arrays.pop("smc_weights"))
+    return cls(**arrays, smc=smc)
+
+
+def prepare_pairs(
+    dataset,
+    folder: Path,
+    workers: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> int:
+    """Build every missing entry of ``dataset`` (a TrainingPairs) into ``folder``, with
+    ``workers`` DataLoader processes; returns how many were built."""
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = [k for k in range(len(dataset)) if not dataset.cached_path(k, folder).is_file()]
+    loader = torch.utils.data.DataLoader(
+        _Uncached(dataset, todo), batch_size=None, num_workers=workers, collate_fn=_as_is
+    )
+    for n, (k, sample) in enumerate(loader, start=1):
+        save_sample(dataset.cached_path(k, folder), sample)
+        if progress:
+            progress(n, len(todo))
+    return len(todo)
+
+
+def _as_is(item):
+    return item  # keep numpy arrays as they are (the default collate makes tensors)
+
+
+class _Uncached(torch.utils.data.Dataset):
+    """The listed items of a TrainingPairs, computed from the scene, with their index."""
+
+    def __init__(self, dataset, todo: list[int]):
+        self.dataset, self.todo = dataset, todo
+
+    def __len__(self) -> int:
+        return len(self.todo)
+
+    def __getitem__(self, j: int):
+        k = self.todo[j]
+        return k, self.dataset.compute(k)
