@@ -30,6 +30,12 @@ class ModelConfig(Config):
     hidden_dim: int = param(64, "GRU_v / GRU_p state size", lo=4, hi=1024)
     iterations: int = param(4, "K, the number of GRU_v/GRU_p refinement iterations", lo=1, hi=16)
     num_classes: int = param(64, "C mask slots; class 0 is the static background", lo=2, hi=256)
+    absolute_xy: bool = param(
+        False,
+        "feed the absolute x, y to f⁰ (the paper's f⁰ = MLP(p)); off, f⁰ sees only the "
+        "height and the offset inside the pillar, so the network is translation-equivariant "
+        "and cannot memorise where its training scenes' objects were (docs/model.md)",
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -2,8 +2,9 @@
 
 1. The points of t are moved into t+1's coordinates by F_ego (DeFlow/SeFlow do the
    same), so static points already coincide and the network predicts the residual ΔF.
-2. A point MLP embeds each point with its position and its offset from its pillar's
-   centre: f⁰ (N, D).
+2. A point MLP embeds each point with its height and its offset from its pillar's
+   centre (and, with ``absolute_xy``, its x, y): f⁰ (N, D). All inputs are scaled to
+   order one.
 3. f⁰ is averaged into 0.3 m BEV pillars, per frame; the two maps are stacked and run
    through the shared encoder (:mod:`.encoder`).
 4. GRU iterations (eq. 4) over the 3D voxels v = ⌊p / Δ⌋ (eq. 2) of frame t: a voxel's
@@ -69,6 +70,9 @@ class ModelOutput:
     iterations: list[tuple[Tensor, Tensor]] = field(default_factory=list)
 
 
+_HEIGHT_M = 2.0  # scale of point heights fed to f⁰
+
+
 def _mlp(cin: int, hidden: int, cout: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(cin, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, cout))
 
@@ -78,7 +82,7 @@ class SemanticFlowNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         d, h = cfg.point_dim, cfg.hidden_dim
-        self.point_mlp = nn.Sequential(_mlp(5, d, d), nn.ReLU(inplace=True))
+        self.point_mlp = nn.Sequential(_mlp(5 if cfg.absolute_xy else 3, d, d), nn.ReLU(True))
         self.encoder = BEVEncoder(2 * d, tuple(cfg.encoder_channels))
         self.to_voxel_state = nn.Linear(self.encoder.out_channels, h)
         self.to_point_state = nn.Linear(d, h)
@@ -93,7 +97,13 @@ class SemanticFlowNet(nn.Module):
     def _embed(self, points: Tensor, batch: Tensor) -> tuple[Tensor, Tensor]:
         cfg = self.cfg
         flat, offset = pillar_index(points, batch, cfg.voxel_m, cfg.range_m, cfg.grid_size)
-        f0 = self.point_mlp(torch.cat([points, offset], dim=1))
+        # Inputs of order one: offsets in voxels, heights and positions in units of
+        # _HEIGHT_M and range_m (raw metres of ±50 next to offsets of ±0.15 starve the
+        # offsets' weights under Adam's shared step size).
+        feats = [offset / cfg.voxel_m, points[:, 2:] / _HEIGHT_M]
+        if cfg.absolute_xy:
+            feats.append(points[:, :2] / cfg.range_m)
+        f0 = self.point_mlp(torch.cat(feats, dim=1))
         return f0, flat
 
     def forward(self, x: ModelBatch, keep_iterations: bool = False) -> ModelOutput:
