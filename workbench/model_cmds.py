@@ -157,6 +157,7 @@ def infer(args: argparse.Namespace) -> int:
                 },
                 device=args.device,
                 progress=bar,
+                coarse=cfg.coarse,
             )
         finally:
             bar.close()

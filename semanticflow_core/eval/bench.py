@@ -146,5 +146,8 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse):
         return None, ward_instances(f0.points, ground0), None
     from ..model.infer import predict_pair
 
-    p = predict_pair(model, pair, train_cfg.data.range_m, train_cfg.data.remove_ground)
+    ego = pair.ego_motion if pair.ego_motion is not None or coarse is None else coarse.ego_motion
+    p = predict_pair(
+        model, pair, train_cfg.data.range_m, train_cfg.data.remove_ground, ego_motion=ego
+    )
     return p.flow, p.label, p.score

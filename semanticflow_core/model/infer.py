@@ -4,8 +4,11 @@ int32, argmax of M)), plus ``label_score`` (N, the softmax probability of that l
 segment confidences for AP) and the ``ego_motion`` used.
 
 Points the network does not see (ground, when the run removed it; points outside the
-training crop) get the ego flow and label 0. The ego motion comes from the poses, else
-from ICP between the frames (:func:`~semanticflow_core.coarse.ego.icp_ego_motion`).
+training crop) get the ego flow and label 0. F_ego comes from the poses; a scene without
+them takes it from the coarse stage (Algorithm 2: ICP between the static backgrounds of t
+and t+1, seeded by chained ICP), read from an up-to-date label sidecar or computed once
+for the scene (:func:`coarse_ego_motions`), never from ICP over every point, which moving
+objects pull off.
 """
 
 from __future__ import annotations
@@ -17,11 +20,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..coarse.config import EgoConfig
-from ..coarse.ego import icp_ego_motion
+from ..coarse.config import CoarseConfig
 from ..coarse.ground import ground_mask
+from ..coarse.labels_file import default_labels_path, open_labels, up_to_date
+from ..coarse.pipeline import label_scene
 from ..data.frame import FramePair
 from ..data.scene import Scene, SceneWriter
+from ..errors import InputError
 from ..geometry import transform_points
 from ..trace import Trace
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
@@ -66,7 +71,10 @@ def predict_pair(
     f0, f1 = pair.frame0, pair.frame1
     em = ego_motion if ego_motion is not None else pair.ego_motion
     if em is None:
-        em = icp_ego_motion(f0.points, f1.points, EgoConfig()).transform
+        raise InputError(
+            f"frame {f0.timestamp_ns}",
+            "the pair has no ego motion (no poses); pass the coarse stage's (infer_scene does)",
+        )
     em = np.array(em, np.float64)  # a writable copy: torch warns on read-only arrays
     keep0 = np.ones(f0.num_points, bool)
     keep1 = np.ones(f1.num_points, bool)
@@ -106,6 +114,24 @@ def predict_pair(
     return Prediction(flow.astype(np.float32), label, score, keep0, em, out, keep1)
 
 
+def has_ego_motion(scene: Scene) -> bool:
+    """Every pair has an ego motion from poses or a stored ``ego_motion``."""
+    poses = all(scene.has_key(i, "pose") for i in range(len(scene)))
+    return poses or all(scene.has_key(i, "ego_motion") for i in range(scene.num_pairs))
+
+
+def coarse_ego_motions(
+    scene: Scene, cfg: CoarseConfig, progress: Callable[[int, int], None] | None = None
+) -> list[np.ndarray]:
+    """The coarse stage's F_ego of every pair: from the scene's label sidecar when it is
+    up to date with ``cfg``, else from running the coarse stage over the scene."""
+    sidecar = default_labels_path(scene.path)
+    if up_to_date(sidecar, scene, cfg):
+        labels = open_labels(sidecar, scene)
+        return [labels.frame(i).ego_motion for i in range(scene.num_pairs)]
+    return [lab.ego_motion for lab in label_scene(scene, cfg, progress=progress)][:-1]
+
+
 def infer_scene(
     model: SemanticFlowNet,
     scene: Scene,
@@ -115,11 +141,15 @@ def infer_scene(
     attrs: dict,
     device: str = "cpu",
     progress: Callable[[int, int], None] | None = None,
+    coarse: CoarseConfig | None = None,
 ) -> int:
-    """Predict every pair of ``scene`` into ``out`` (atomically); returns frames written."""
+    """Predict every pair of ``scene`` into ``out`` (atomically); returns frames written.
+    Without poses, F_ego is the coarse stage's (``coarse``: the run's CoarseConfig)."""
+    egos = None if has_ego_motion(scene) else coarse_ego_motions(scene, coarse or CoarseConfig())
     with SceneWriter(out, attrs=attrs) as w:
         for i, pair in enumerate(scene.pairs()):
-            p = predict_pair(model, pair, crop_m, remove_ground, device=device)
+            em = None if egos is None else egos[i]
+            p = predict_pair(model, pair, crop_m, remove_ground, device=device, ego_motion=em)
             w.add_group(
                 pair.frame0.timestamp_ns,
                 {

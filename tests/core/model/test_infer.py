@@ -1,0 +1,52 @@
+"""Inference without poses takes F_ego from the coarse stage (Algorithm 2), not from ICP
+over every point."""
+
+import dataclasses
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from semanticflow_core.coarse.config import CoarseConfig
+from semanticflow_core.coarse.ego import icp_ego_motion
+from semanticflow_core.coarse.pipeline import label_scene
+from semanticflow_core.data import SceneWriter, open_scene
+from semanticflow_core.errors import InputError
+from semanticflow_core.geometry import inv_se3, transform_points
+from semanticflow_core.model import MODEL_PRESETS, SemanticFlowNet
+from semanticflow_core.model.infer import infer_scene, predict_pair
+
+
+def _without_poses(src, dst, frames=3):
+    with open_scene(src) as scene, SceneWriter(dst) as w:
+        for i in range(frames):
+            w.add(dataclasses.replace(scene.frame(i), pose=None))
+    return dst
+
+
+def test_inference_without_poses_uses_the_coarse_ego_motion(sim_scene, tmp_path):
+    path = _without_poses(sim_scene, tmp_path / "noposes.h5")
+    torch.manual_seed(0)
+    model = SemanticFlowNet(MODEL_PRESETS["tiny"]).eval()  # zero flow head: F = F_ego
+    cfg = CoarseConfig()
+    with open_scene(path) as scene:
+        with pytest.raises(InputError, match="no ego motion"):
+            predict_pair(model, scene.pair(0), 32.0, True)
+        want = [lab.ego_motion for lab in label_scene(scene, cfg)][:-1]
+        infer_scene(model, scene, tmp_path / "pred.h5", 32.0, True, {}, coarse=cfg)
+        frames = [scene.frame(i) for i in range(3)]
+    with open_scene(sim_scene) as truth:
+        true_motion = [truth.pair(i).ego_motion for i in range(2)]
+    with h5py.File(tmp_path / "pred.h5", "r") as f:
+        groups = [f[k] for k in sorted(f)]
+        for i, g in enumerate(groups):
+            # (open3d's threads make ICP differ in the last bits between runs)
+            np.testing.assert_allclose(g["ego_motion"][()], want[i], atol=1e-9)
+            p = frames[i].points
+            np.testing.assert_allclose(g["flow"][()], transform_points(want[i], p) - p, atol=1e-5)
+            # The coarse estimate is near the truth; ICP over every point is a different one.
+            err = inv_se3(true_motion[i]) @ want[i]
+            assert np.linalg.norm(err[:3, 3]) < 0.05
+            every = icp_ego_motion(frames[i].points, frames[i + 1].points, cfg.ego).transform
+            assert not np.allclose(every, want[i])
