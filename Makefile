@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint bench sample-logs checkpoint clean
+.PHONY: demo test lint bench bench-learning sample-logs checkpoint clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -40,15 +40,25 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_eval.py
 	$(BIN)/python benchmarks/bench_rerun.py
+	$(BIN)/python benchmarks/bench_train.py
+
+# Can the network learn? tiny_sup on 48 simulated scenes, scored on held-out seeds (~15 min).
+bench-learning: $(STAMP)
+	$(BIN)/python benchmarks/bench_learning.py --preset tiny_sup --steps 1200
 
 # Regenerates sample_logs/ exactly (same seeds -> byte-identical files).
 sample-logs: $(STAMP)
 	$(BIN)/semanticflow simulate sample_logs --scenes 2 --frames 8 --seed 7
 
-# Retrains the shipped checkpoints/tiny.pt (about 10 minutes on 2 CPU cores).
+# Retrains the shipped checkpoints/tiny.pt: 48 simulated scenes of 8 frames (training
+# seeds, family 11000), pseudo-labelled, then 1000 self-supervised steps (about 25 minutes
+# on 2 CPU cores). Interrupted? Run it again: simulation, labels and training resume.
+TRAIN_DATA := runs/learning/train_11000_48x8
 checkpoint: $(STAMP)
-	$(BIN)/semanticflow simulate runs/train_data --scenes 4 --frames 20 --seed 100
-	$(BIN)/semanticflow train --data runs/train_data --preset tiny --out runs/tiny
+	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 48 --frames 8 --seed 11000
+	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_*.h5
+	if [ -f runs/tiny/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --preset tiny --out runs/tiny $$R
 	$(BIN)/semanticflow export-checkpoint runs/tiny/last.pt checkpoints/tiny.pt
 
 clean:

@@ -24,6 +24,9 @@ class TrainConfig(Config):
     supervised: bool = param(
         False, "SemanticFlow_sup: train on ground-truth flow and instances instead of pseudo-labels"
     )
+    supervised_mask_weight: float = param(
+        1.0, "supervised: weight of the matched mask cross-entropy beside the EPE", lo=0.0, hi=100.0
+    )
     supervised_balance: str = param(
         "three_way",
         "supervised EPE: three_way (BS, FS, FD each averaged, then summed), dynamic "

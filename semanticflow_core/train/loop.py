@@ -176,7 +176,7 @@ def train(
             offset += n
             if cfg.supervised:
                 terms = supervised_terms(logits, flow, s, device, cfg.supervised_balance)
-                losses.append(sum(terms.values()))
+                losses.append(terms["epe"] + cfg.supervised_mask_weight * terms["mask_ce"])
                 values = {k: v.detach().item() for k, v in terms.items()}
             else:
                 terms = loss_terms(x, flow, logits, cfg.loss, gen)

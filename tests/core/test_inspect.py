@@ -93,10 +93,14 @@ def test_state_with_the_model_on_a_sample_frame():
         (st,) = inspect_scene(scene, range(3, 4), CoarseConfig(), setup, context=1)
         pair = scene.pair(3)
     assert st.index == 3 and st.timestamp_ns == pair.frame0.timestamp_ns
-    # One-sided terms are the mean of their per-point values over the counted points.
-    for term in ("static", "cluster", "bf", "rigid", "dom"):
+    # Mean terms are the mean of their per-point values over the counted points; L_Rigid
+    # is their sum over N·(C−1), N the points the network saw (L_DOM's sum is over pairs).
+    for term in ("static", "cluster", "bf", "smc"):
         view = st.losses[term]
         assert view.value == pytest.approx(float(np.nanmean(view.per_point)), rel=1e-4)
+    n, c = int(st.prediction.seen.sum()), setup.model.cfg.num_classes
+    rigid = st.losses["rigid"]
+    assert rigid.value == pytest.approx(float(np.nansum(rigid.per_point)) / (n * (c - 1)), rel=1e-4)
     # Every loss looks only at points the network saw.
     for view in st.losses.values():
         assert not np.isfinite(view.per_point[~st.prediction.seen]).any()

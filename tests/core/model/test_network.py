@@ -41,8 +41,9 @@ def test_pairs_in_a_batch_do_not_see_each_other():
     )
     with torch.no_grad():
         a, b = net(alone), net(both)
-    assert torch.allclose(a.flow, b.flow[:500], atol=1e-5)
-    assert torch.allclose(a.logits, b.logits[:500], atol=1e-5)
+    # float rounding differs with the batch's layout (~1e-5); cross-talk would be ~1e-1
+    assert torch.allclose(a.flow, b.flow[:500], atol=5e-5)
+    assert torch.allclose(a.logits, b.logits[:500], atol=5e-5)
 
 
 def test_point_order_does_not_matter():
