@@ -3,5 +3,15 @@ open3d's RaycastingScene, and exact scene-flow ground truth."""
 
 from .config import LidarConfig, SimConfig, WorldConfig
 from .simulate import simulate_scene, simulate_scenes
+from .variety import SENSORS, sensor, varied
 
-__all__ = ["LidarConfig", "SimConfig", "WorldConfig", "simulate_scene", "simulate_scenes"]
+__all__ = [
+    "SENSORS",
+    "LidarConfig",
+    "SimConfig",
+    "WorldConfig",
+    "sensor",
+    "simulate_scene",
+    "simulate_scenes",
+    "varied",
+]

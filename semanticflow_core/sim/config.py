@@ -30,6 +30,20 @@ class LidarConfig(Config):
         hi=5.0,
     )
 
+    stacked_gap_m: float = param(
+        0.0,
+        "a second, identical sensor mounted upside down this far below the first "
+        "(Argoverse 2's up_lidar/down_lidar); 0 = one sensor",
+        lo=0.0,
+        hi=2.0,
+    )
+    intensity_gain: float = param(
+        1.0, "scale of the returned intensity (sensors calibrate differently)", lo=0.01, hi=10.0
+    )
+    intensity_noise: float = param(
+        0.0, "relative std of multiplicative intensity noise per return", lo=0.0, hi=2.0
+    )
+
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.fov_up_deg <= self.fov_down_deg:
@@ -74,10 +88,22 @@ class WorldConfig(Config):
     turn_radius_m: tuple[float, float] = dataclasses.field(
         default=(9.0, 16.0), metadata={"doc": "range of turning radii at the intersection"}
     )
+    accelerating: float = param(
+        0.0, "fraction of driving cars that accelerate or brake", lo=0.0, hi=1.0
+    )
+    accel_mps2: tuple[float, float] = dataclasses.field(
+        default=(0.5, 3.0), metadata={"doc": "range of |acceleration| of those cars (m/s²)"}
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("car_speed_mps", "walk_speed_mps", "bike_speed_mps", "turn_radius_m"):
+        for name in (
+            "car_speed_mps",
+            "walk_speed_mps",
+            "bike_speed_mps",
+            "turn_radius_m",
+            "accel_mps2",
+        ):
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
                 raise InputError(f"WorldConfig.{name}", f"must be 0 <= lo <= hi, got {(lo, hi)}")

@@ -22,6 +22,7 @@ from ..geometry import inv_se3, make_se3
 from .config import SimConfig
 from .lidar import MeshScene, beam_directions
 from .mesh import merge
+from .variety import varied
 from .world import World, build_world
 
 # Reflectivity for intensity: ground, structures, then per actor category (by index).
@@ -55,6 +56,13 @@ def _cast_frame(
     world_sensor = ego @ sensor_pose
     origin = world_sensor[:3, 3]
     d_world = (dirs @ world_sensor[:3, :3].T).astype(np.float32)
+    if lc.stacked_gap_m > 0:  # the second sensor: upside down (elevations mirrored), below
+        flipped = dirs * np.array([1.0, 1.0, -1.0], np.float32)
+        d_world = np.concatenate([d_world, (flipped @ world_sensor[:3, :3].T).astype(np.float32)])
+        low = origin - lc.stacked_gap_m * world_sensor[:3, 2]
+        origin = np.concatenate(
+            [np.broadcast_to(origin, dirs.shape), np.broadcast_to(low, dirs.shape)]
+        )
 
     poses = [a.pose(world.terrain, t) for a in world.actors]
     meshes = [a.mesh.transformed(T) for a, T in zip(world.actors, poses, strict=True)]
@@ -75,7 +83,8 @@ def _cast_frame(
     noise = rng.normal(0.0, lc.range_noise_m, len(t_hit))
     idx = np.flatnonzero(keep)
     r = t_hit[idx] + noise[idx]
-    p_world = origin + d_world[idx].astype(np.float64) * r[:, None]
+    o = origin[idx] if origin.ndim == 2 else origin
+    p_world = o + d_world[idx].astype(np.float64) * r[:, None]
 
     actor = np.full(len(idx), -1, np.int32)
     from_dyn = use_dyn[idx]
@@ -91,7 +100,10 @@ def _cast_frame(
 
     refl = np.where(from_dyn, _REFLECT_ACTOR, np.where(ground, _REFLECT_GROUND, _REFLECT_STATIC))
     cos = np.abs(np.sum(normal[idx] * d_world[idx], axis=1))
-    intensity = (255.0 * refl * np.clip(cos, 0.05, 1.0)).astype(np.float32)
+    gain = lc.intensity_gain
+    if lc.intensity_noise > 0:  # drawn only when asked for (byte-identical scenes otherwise)
+        gain = gain * np.exp(rng.normal(0.0, lc.intensity_noise, len(idx)))
+    intensity = np.clip(255.0 * refl * np.clip(cos, 0.05, 1.0) * gain, 0, 255).astype(np.float32)
 
     points = (p_world - ego[:3, 3]) @ ego[:3, :3]
     frame = Frame(
@@ -169,9 +181,12 @@ def simulate_scenes(
     scenes: int,
     progress: Callable[[int, int], None] | None = None,
     on_skip: Callable[[Path], None] | None = None,
+    vary: bool = False,
 ) -> list[Path]:
     """``scenes`` scenes into ``out_dir`` as ``scene_000.h5`` ...; scene k uses a seed
     derived from ``cfg.seed`` and k, so scenes differ but every run reproduces them.
+    ``vary`` draws each scene's sensor and street from that seed (:func:`.variety.varied`);
+    the scene file records the config it was drawn.
 
     Resumable: a scene file that already holds the same config (by digest) is kept and
     ``on_skip`` is called, so an interrupted run picks up where it stopped.
@@ -184,6 +199,8 @@ def simulate_scenes(
     for k in range(scenes):
         path = out_dir / f"scene_{k:03d}.h5"
         scene_cfg = dataclasses.replace(cfg, seed=int(seeds[k]))
+        if vary:  # a generator of its own, so the scene's noise stream stays cfg.seed's
+            scene_cfg = varied(scene_cfg, np.random.default_rng([int(seeds[k]), 1]))
         if _holds(path, scene_cfg):
             if on_skip:
                 on_skip(path)

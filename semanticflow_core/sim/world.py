@@ -86,9 +86,12 @@ class Terrain:
 
 @dataclass(frozen=True)
 class Actor:
-    """A foreground object: a mesh in its own frame and a constant speed and yaw rate.
+    """A foreground object: a mesh in its own frame, a speed and yaw rate at t = 0, and a
+    constant acceleration along its path.
 
-    With yaw rate ω = 0 it moves on a line; otherwise on a circle of radius v/ω.
+    With yaw rate ω = 0 it moves on a line; otherwise on a circle of radius v/ω. An
+    accelerating actor keeps that curvature ω/v and covers s(t) = v t + ½ a t² of it,
+    stopping rather than reversing when it brakes to a halt.
     """
 
     instance_id: int
@@ -100,9 +103,12 @@ class Actor:
     yaw0: float
     speed: float = 0.0
     yaw_rate: float = 0.0
+    accel: float = 0.0
 
     def planar(self, t: float) -> tuple[float, float, float]:
         v, w = self.speed, self.yaw_rate
+        if self.accel != 0.0:
+            return self._accelerated(t)
         if abs(w) < 1e-9:
             return (
                 self.x0 + v * t * np.cos(self.yaw0),
@@ -112,6 +118,19 @@ class Actor:
         yaw = self.yaw0 + w * t
         x = self.x0 + v / w * (np.sin(yaw) - np.sin(self.yaw0))
         y = self.y0 - v / w * (np.cos(yaw) - np.cos(self.yaw0))
+        return x, y, yaw
+
+    def _accelerated(self, t: float) -> tuple[float, float, float]:
+        v, a = self.speed, self.accel
+        if a < 0 and v + a * t < 0:  # braked to a stop at t = -v/a
+            t = -v / a
+        s = v * t + 0.5 * a * t * t
+        kappa = self.yaw_rate / v if v > 1e-9 else 0.0
+        if abs(kappa) < 1e-9:
+            return self.x0 + s * np.cos(self.yaw0), self.y0 + s * np.sin(self.yaw0), self.yaw0
+        yaw = self.yaw0 + kappa * s
+        x = self.x0 + (np.sin(yaw) - np.sin(self.yaw0)) / kappa
+        y = self.y0 - (np.cos(yaw) - np.cos(self.yaw0)) / kappa
         return x, y, yaw
 
     def pose(self, terrain: Terrain, t: float) -> np.ndarray:
@@ -213,6 +232,10 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
     actors: list[Actor] = []
 
     def add(kind: str, x: float, y: float, yaw: float, v: float = 0.0, w: float = 0.0) -> None:
+        accel = 0.0
+        # Drawn only when asked for, so worlds without acceleration stay byte-identical.
+        if kind == "car" and v > 0 and cfg.accelerating > 0 and rng.random() < cfg.accelerating:
+            accel = float(rng.choice((-1, 1)) * rng.uniform(*cfg.accel_mps2))
         shape = {"car": car_shape, "ped": pedestrian_shape, "bike": cyclist_shape}[kind]
         category = {
             "car": cat.INDEX["REGULAR_VEHICLE"],
@@ -220,7 +243,7 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
             "bike": cat.INDEX["BICYCLIST"],
         }[kind]
         mesh, size = shape(rng)
-        actors.append(Actor(len(actors) + 1, category, mesh, size, x, y, yaw, v, w))
+        actors.append(Actor(len(actors) + 1, category, mesh, size, x, y, yaw, v, w, accel))
 
     # Two lanes each way (+x on y < 0), a cycle lane, then parking along the curb.
     lanes = (-0.5 * rw, -0.2 * rw, 0.2 * rw, 0.5 * rw)
