@@ -19,6 +19,16 @@ AV2_LOG = SHARED / "data" / "av2" / "sensor" / "val" / "7fab2350-7eaf-3b7e-a39d-
 SMALL_SIM = SimConfig(frames=4, seed=11, lidar=LidarConfig(azimuth_steps=900))
 
 
+KITTI_SEQ = SHARED / "data" / "kitti" / "odometry" / "sequences" / "00"
+
+
+@pytest.fixture(scope="session")
+def kitti_seq() -> Path:
+    if not (KITTI_SEQ / "velodyne").is_dir():
+        pytest.skip(f"shared KITTI sequence not found at {KITTI_SEQ} (../shared is absent)")
+    return KITTI_SEQ
+
+
 @pytest.fixture(scope="session")
 def av2_log() -> Path:
     if not (AV2_LOG / "sensors" / "lidar").is_dir():

@@ -1,0 +1,57 @@
+"""KITTI odometry: the shared sequence converts with LiDAR poses that align its sweeps
+(the data README's 0.07-0.15 m), an ego frame on the ground, and clean errors."""
+
+import shutil
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from semanticflow_core.data import open_scene
+from semanticflow_core.data.kitti import DEFAULT_DT_NS, convert_kitti
+from semanticflow_core.errors import InputError
+from semanticflow_core.geometry import transform_points
+
+
+def test_converted_sequence_is_aligned_by_its_poses(kitti_seq, tmp_path):
+    out = tmp_path / "kitti.h5"
+    assert convert_kitti(kitti_seq, out) == 6
+    s = open_scene(out)
+    assert s.attrs["source"] == "kitti-odometry" and not s.attrs["has_gt"]
+    assert set(np.diff(s.timestamps)) == {DEFAULT_DT_NS}
+    f0 = s.frame(0)
+    # About 0.86 m per sweep along the LiDAR's x (forward).
+    step = s.pair(0).ego_motion[:3, 3]
+    assert 0.8 < -step[0] < 0.92 and abs(step[1]) < 0.05 and abs(step[2]) < 0.05
+    # The ego frame stands on the ground: the road under the car is near z = 0.
+    near = np.linalg.norm(f0.points[:, :2], axis=1) < 8
+    assert abs(np.percentile(f0.points[near, 2], 5)) < 0.25
+    # Structure above the road, moved into frame 0 by the poses, lands on frame 0's:
+    # the next sweep within 0.1 m (0.2 m unaligned), the fifth within 0.2 m (0.52 m).
+    tree = cKDTree(f0.points)
+    for i, most in ((1, 0.1), (5, 0.2)):
+        f = s.frame(i)
+        up = f.points[:, 2] > 0.5
+        to0 = np.linalg.inv(f0.pose) @ f.pose
+        d_posed = np.median(tree.query(transform_points(to0, f.points[up]))[0])
+        d_raw = np.median(tree.query(f.points[up])[0])
+        assert d_posed < most and 2 * d_posed < d_raw
+
+
+def test_bad_kitti_folders(kitti_seq, tmp_path):
+    seq = tmp_path / "sequences" / "00"
+    shutil.copytree(kitti_seq / "velodyne", seq / "velodyne")
+    with pytest.raises(InputError, match="no calib.txt"):
+        convert_kitti(seq, tmp_path / "a.h5")
+    shutil.copy(kitti_seq / "calib.txt", seq / "calib.txt")
+    (tmp_path / "poses").mkdir()
+    poses = (kitti_seq.parent.parent / "poses" / "00.txt").read_text().splitlines()
+    (tmp_path / "poses" / "00.txt").write_text("\n".join(poses[:4]) + "\n")
+    with pytest.raises(InputError, match="4 poses for sweeps up to frame 5"):
+        convert_kitti(seq, tmp_path / "b.h5")
+    (tmp_path / "poses" / "00.txt").write_text("\n".join(poses) + "\n")
+    last = sorted((seq / "velodyne").glob("*.bin"))[-1]
+    last.write_bytes(last.read_bytes()[:-6])
+    with pytest.raises(InputError, match="not a whole number of 16-byte points"):
+        convert_kitti(seq, tmp_path / "c.h5")
+    assert not any(tmp_path.glob("*.h5"))  # nothing half-written
