@@ -50,16 +50,24 @@ bench-learning: $(STAMP)
 sample-logs: $(STAMP)
 	$(BIN)/semanticflow simulate sample_logs --scenes 2 --frames 8 --seed 7
 
-# Retrains the shipped checkpoints/tiny.pt: 48 simulated scenes of 8 frames (training
-# seeds, family 11000), pseudo-labelled, then 1000 self-supervised steps (about 25 minutes
-# on 2 CPU cores). Interrupted? Run it again: simulation, labels and training resume.
-TRAIN_DATA := runs/learning/train_11000_48x8
+# Retrains the shipped checkpoints/tiny.pt (docs/model.md, "The recipe"): 80 varied
+# simulated scenes of 6 frames (training seeds, family 11000; sensors vlp32/av2/kitti,
+# traffic density, speeds and noise drawn per scene), pseudo-labelled, then 3500
+# self-supervised steps validated every 250 on 4 scenes of family 12000; the best
+# validation checkpoint is shipped (about 80 minutes on 2 CPU cores). Interrupted? Run it
+# again: simulation and training resume, finished labels are kept.
+DATA := runs/v2
+TRAIN_DATA := $(DATA)/train_11000_80x6v
+VAL_DATA := $(DATA)/val_12000_4x6v
 checkpoint: $(STAMP)
-	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 48 --frames 8 --seed 11000
-	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_*.h5
-	if [ -f runs/tiny/last.pt ]; then R=--resume; fi; \
-	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --preset tiny --out runs/tiny $$R
-	$(BIN)/semanticflow export-checkpoint runs/tiny/last.pt checkpoints/tiny.pt
+	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 80 --frames 6 --seed 11000 --vary
+	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 4 --frames 6 --seed 12000 --vary
+	for f in $(TRAIN_DATA)/scene_???.h5; do \
+	  [ -f $${f%.h5}.labels.h5 ] || $(BIN)/semanticflow label $$f || exit 1; done
+	if [ -f $(DATA)/tiny/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --val $(VAL_DATA) --preset tiny \
+	  --out $(DATA)/tiny $$R
+	$(BIN)/semanticflow export-checkpoint $(DATA)/tiny/best.pt checkpoints/tiny.pt
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

@@ -26,6 +26,15 @@ def add_parsers(sub) -> None:
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--device", help="cpu, cuda, cuda:1 ... (default: cuda when present)")
     t.add_argument(
+        "--val",
+        type=Path,
+        help="validation scenes with ground truth (a file or folder), scored every "
+        "--val-every steps into metrics.jsonl; the best is kept as best.pt",
+    )
+    t.add_argument(
+        "--val-every", type=int, help="override the config's val_every (default 250 with --val)"
+    )
+    t.add_argument(
         "--rerun",
         nargs="?",
         const="",
@@ -44,6 +53,11 @@ def add_parsers(sub) -> None:
     i.add_argument("--out", type=Path, required=True, help="predictions file (.h5)")
     i.add_argument("--preset", help="refuse a checkpoint from another preset")
     i.add_argument("--device", default="cpu")
+    i.add_argument(
+        "--refine",
+        choices=("rigid",),
+        help="rigid: replace each moving instance's flow by an ICP fit seeded by it",
+    )
     i.set_defaults(func=infer)
 
     e = sub.add_parser(
@@ -65,6 +79,10 @@ def _config(args: argparse.Namespace) -> TrainConfig:
         cfg = preset(args.preset)
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, steps=args.steps)
+    if getattr(args, "val_every", None) is not None:
+        cfg = dataclasses.replace(cfg, val_every=args.val_every)
+    elif getattr(args, "val", None) is not None and not cfg.val_every:
+        cfg = dataclasses.replace(cfg, val_every=250)
     return cfg
 
 
@@ -101,6 +119,7 @@ def train(args: argparse.Namespace) -> int:
             progress=both,
             message=None if quiet else tqdm.write,
             on_step=None if live is None else live.on_step,
+            val_data=args.val,
         )
     finally:
         if bar is not None:
@@ -135,6 +154,8 @@ def _live_view(args: argparse.Namespace, cfg: TrainConfig):
 
 
 def infer(args: argparse.Namespace) -> int:
+    from semanticflow_core.model.refine import RefineConfig
+
     model, cfg, state = load_model(args.checkpoint, args.device, preset=args.preset)
     with open_scene(args.scene) as scene:
         if scene.num_pairs == 0:
@@ -154,10 +175,12 @@ def infer(args: argparse.Namespace) -> int:
                     "step": state["step"],
                     "scene": scene.path.name,
                     "kind": "semanticflow-predictions",
+                    "refine": args.refine or "none",
                 },
                 device=args.device,
                 progress=bar,
                 coarse=cfg.coarse,
+                refine=RefineConfig() if args.refine == "rigid" else None,
             )
         finally:
             bar.close()

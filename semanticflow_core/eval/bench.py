@@ -2,7 +2,8 @@
 with the run time per frame beside the accuracy.
 
 Flow methods: ``ego`` (ego motion only), ``nsfp``, ``icpflow``, ``semanticflow`` (needs a
-checkpoint). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
+checkpoint) and ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
+rigid``). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
 ``ward``, ``semanticflow``. Flow is scored by the 3-way EPE and dynamic IoU, segmentation
 against the moving objects, both over the evaluation region (:mod:`.evaluate`). Methods
 without confidences give every segment score 1 for AP. The coarse stage's time is its
@@ -32,7 +33,7 @@ from .objects import dynamic_objects
 from .scoring import score_pair
 from .segmentation import binary_counts
 
-FLOW_METHODS = ("ego", "nsfp", "icpflow", "semanticflow")
+FLOW_METHODS = ("ego", "nsfp", "icpflow", "semanticflow", "semanticflow_rigid")
 SEG_METHODS = ("coarse", "dbscan", "ward", "semanticflow")
 
 
@@ -67,11 +68,12 @@ def run_bench(
     max_pairs: int | None = None,
     nsfp: NSFPConfig | None = None,
     progress: Callable[[str], None] | None = None,
+    device: str = "cpu",
 ) -> list[MethodScores]:
     unknown = sorted(set(methods) - set(FLOW_METHODS) - set(SEG_METHODS))
     if unknown:
         raise InputError("--methods", f"unknown: {', '.join(unknown)}")
-    if "semanticflow" in methods and model is None:
+    if {"semanticflow", "semanticflow_rigid"} & set(methods) and model is None:
         raise InputError("--methods", "semanticflow needs --checkpoint")
     region = REGION_PRESETS["opensceneflow"]
     nsfp = nsfp or NSFPConfig()
@@ -104,7 +106,14 @@ def run_bench(
                     r = results[m]
                     t = time.perf_counter()
                     flow, labels, score = _run(
-                        m, pair, grounds, model, train_cfg, nsfp, coarse[i] if coarse else None
+                        m,
+                        pair,
+                        grounds,
+                        model,
+                        train_cfg,
+                        nsfp,
+                        coarse[i] if coarse else None,
+                        device,
                     )
                     r.seconds.append(per if m == "coarse" else time.perf_counter() - t)
                     if flow is not None and r.flow is not None:
@@ -125,7 +134,7 @@ def _ground(frame) -> np.ndarray:
     return frame.ground_mask if frame.ground_mask is not None else np.zeros(frame.num_points, bool)
 
 
-def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse):
+def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, device="cpu"):
     """(flow or None, labels or None, label scores or None) of method ``m`` on ``pair``."""
     f0, f1 = pair.frame0, pair.frame1
     ground0, ground1 = grounds
@@ -144,10 +153,18 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse):
         return None, dbscan_instances(f0.points, ground0), None
     if m == "ward":
         return None, ward_instances(f0.points, ground0), None
-    from ..model.infer import predict_pair
+    from ..model.infer import predict_pair, refined_flow
+    from ..model.refine import RefineConfig
 
     ego = pair.ego_motion if pair.ego_motion is not None or coarse is None else coarse.ego_motion
     p = predict_pair(
-        model, pair, train_cfg.data.range_m, train_cfg.data.remove_ground, ego_motion=ego
+        model,
+        pair,
+        train_cfg.data.range_m,
+        train_cfg.data.remove_ground,
+        ego_motion=ego,
+        device=device,
     )
+    if m == "semanticflow_rigid":
+        return refined_flow(pair, p, RefineConfig()), None, None
     return p.flow, p.label, p.score

@@ -58,6 +58,20 @@ class TrainConfig(Config):
     )
     checkpoint_every: int = param(100, "write a checkpoint every this many steps", lo=1, hi=10**8)
     log_every: int = param(1, "append to metrics.jsonl every this many steps", lo=1, hi=10**6)
+    val_every: int = param(
+        0,
+        "validate every this many steps (and at the end) on the validation scenes given to "
+        "train; 0 = never",
+        lo=0,
+        hi=10**8,
+    )
+    val_pairs: int = param(
+        0, "pairs scored per validation scene (the first ones; 0 = all)", lo=0, hi=10**6
+    )
+    select_by: str = param(
+        "three_way",
+        "the validation metric that picks best.pt (lower is better): three_way, fd, bs or fs",
+    )
     data: PairDatasetConfig = dataclasses.field(
         default_factory=lambda: PairDatasetConfig(range_m=32.0, remove_ground=True),
         metadata={"doc": "crop of the training pairs"},
@@ -76,6 +90,8 @@ class TrainConfig(Config):
         super().__post_init__()
         if self.lr_schedule not in ("constant", "cosine"):
             raise InputError("TrainConfig.lr_schedule", "must be constant or cosine")
+        if self.select_by not in ("three_way", "fd", "bs", "fs"):
+            raise InputError("TrainConfig.select_by", "must be three_way, fd, bs or fs")
         if self.supervised_balance not in ("mean", "dynamic", "three_way"):
             raise InputError("TrainConfig.supervised_balance", "must be mean, dynamic or three_way")
 
@@ -85,8 +101,9 @@ def _ablation(loss: str) -> TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The shipped model's recipe: 48 short simulated scenes, 1000 steps (docs/model.md).
-    "tiny": TrainConfig(steps=1000, checkpoint_every=200, log_every=1),
+    # The shipped model's recipe (docs/model.md): 80 varied short scenes, 3500 steps,
+    # validated every 250 steps on the first 3 pairs of each validation scene.
+    "tiny": TrainConfig(steps=3500, checkpoint_every=250, log_every=1, val_every=250, val_pairs=3),
     "paper": TrainConfig(
         preset="paper",
         model=MODEL_PRESETS["paper"],

@@ -6,9 +6,11 @@ stream is ``randperm(n, seed + epoch)[g mod n]`` — and L_DOM's pairs are drawn
 generator seeded by (seed, step, rank), so ``resume`` continues bit-identically on a CPU.
 
 Run folder: ``config.json`` (the resolved config), ``metrics.jsonl`` (every term per
-step), ``ckpt_<step>.pt`` every ``checkpoint_every`` steps and ``last.pt``, all written
-atomically; ``summary.json`` at the end (under DDP it records whether every rank ended
-with identical weights).
+step; with validation scenes, a line ``{"step", "split": "val", "val/three_way", ...}``
+every ``val_every`` steps), ``ckpt_<step>.pt`` every ``checkpoint_every`` steps,
+``last.pt``, and ``best.pt`` (the checkpoint with the best ``select_by`` on validation),
+all written atomically; ``summary.json`` at the end (under DDP it records whether every
+rank ended with identical weights).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from .config import TrainConfig
 from .data import TrainingPairs, pack, prepare_labels, scene_files
 from .pair_cache import cache_folder, prepare_pairs
 from .supervised import supervised_terms
+from .validate import best_so_far, better, validate
 
 
 @dataclass(frozen=True)
@@ -96,13 +99,15 @@ def train(
     message: Callable[[str], None] | None = None,
     on_step: Callable[[int, SemanticFlowNet], None] | None = None,
     prepare_progress: Callable[[int, int], None] | None = None,
+    val_data: Path | None = None,
 ) -> TrainResult:
     """Train per ``cfg`` on the scenes in ``data`` into ``run_dir``.
 
     ``progress(step, steps, logs)`` gets every step's loss terms; ``on_step(step, model)``
     (rank 0 only) may look at the model after the step, e.g. a live view predicting a
     validation frame; it must leave the model as it found it. ``prepare_progress(done,
-    total)`` follows the pair cache being built (:mod:`.pair_cache`).
+    total)`` follows the pair cache being built (:mod:`.pair_cache`). ``val_data`` (scenes
+    with ground truth) is scored every ``cfg.val_every`` steps (:mod:`.validate`).
     """
     rank, world = _dist()
     device = device or (
@@ -123,6 +128,9 @@ def train(
         raise InputError(run_dir, "already holds a run; use --resume or another --out")
 
     scenes = scene_files(Path(data))
+    val_scenes = scene_files(Path(val_data)) if val_data is not None and cfg.val_every else []
+    select = f"val/{cfg.select_by}"
+    best = best_so_far(run_dir / "metrics.jsonl", select, start) if resume else None
     labels: list[Path] = []
     if not cfg.supervised:  # SemanticFlow_sup learns from ground truth, not pseudo-labels
         if rank == 0:
@@ -207,6 +215,18 @@ def train(
             if (step + 1) % cfg.checkpoint_every == 0 or step + 1 == cfg.steps:
                 for path in (run_dir / f"ckpt_{step + 1:06d}.pt", last):
                     save_checkpoint(path, cfg, step + 1, model, opt)
+            if val_scenes and ((step + 1) % cfg.val_every == 0 or step + 1 == cfg.steps):
+                scores = validate(model, cfg, val_scenes, device)
+                if better(scores[select], best):
+                    best = scores[select]
+                    save_checkpoint(run_dir / "best.pt", cfg, step + 1, model, opt)
+                with open(run_dir / "metrics.jsonl", "a") as f:
+                    f.write(json.dumps({"step": step + 1, "split": "val", **scores}) + "\n")
+                if message:
+                    message(
+                        f"step {step + 1}: validation "
+                        + " ".join(f"{k[4:]}={v:.4f}" for k, v in scores.items())
+                    )
         if progress:
             progress(step + 1, cfg.steps, logs)
         if on_step and rank == 0:
@@ -222,6 +242,7 @@ def train(
                         "final_loss": loss_value,
                         "world_size": world,
                         "ddp_identical": identical,
+                        "best": None if best is None else {select: best},
                     }
                 )
                 + "\n"

@@ -97,3 +97,29 @@ def test_data_order_is_a_function_of_seed_and_position():
     order = [sample_index(7, g, 5) for g in range(10)]
     assert sorted(order[:5]) == [0, 1, 2, 3, 4] and sorted(order[5:]) == [0, 1, 2, 3, 4]
     assert order == [sample_index(7, g, 5) for g in range(10)]
+
+
+def test_validation_lines_and_best_checkpoint(data, tmp_path):
+    cfg = dataclasses.replace(FAST, val_every=2, val_pairs=1, select_by="three_way")
+    out = tmp_path / "val"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        train(cfg, data, out, val_data=data)
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    val = [r for r in rows if r.get("split") == "val"]
+    assert [r["step"] for r in val] == [2, 4]
+    assert {"val/three_way", "val/fd", "val/dynamic_iou", "val/pq", "val/f1"} <= set(val[0])
+    assert all(0 < r["val/three_way"] < 5 for r in val)
+    best = min(val, key=lambda r: r["val/three_way"])
+    assert load_checkpoint(out / "best.pt")["step"] == best["step"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["best"] == {"val/three_way": best["val/three_way"]}
+    # The score is bench's: the best checkpoint, re-scored, gives the same 3-way EPE.
+    from semanticflow_core.train.validate import validate
+
+    model, tcfg, _ = load_model(out / "best.pt")
+    assert validate(model, cfg, [data / "scene.h5"])["val/three_way"] == pytest.approx(
+        best["val/three_way"], rel=1e-6
+    )
+    with pytest.raises(InputError, match="select_by"):
+        dataclasses.replace(cfg, select_by="pq")
