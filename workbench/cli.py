@@ -14,7 +14,7 @@ from pathlib import Path
 from semanticflow_core import __version__
 from semanticflow_core.errors import InputError
 
-from . import commands, eval_cmd, label, log_cmd, model_cmds, tune_cmd, view_cmd
+from . import commands, curves, eval_cmd, label, log_cmd, model_cmds, tune_cmd, view_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,6 +38,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="random seed (default 0)")
     s.add_argument("--beams", type=int, help="LiDAR beams (default 32)")
     s.add_argument("--azimuth-steps", type=int, help="firings per revolution (default 1800)")
+    s.add_argument(
+        "--sensor", help="a named LiDAR close to a dataset's: vlp32 (default), av2, kitti"
+    )
+    s.add_argument(
+        "--vary",
+        action="store_true",
+        help="draw each scene's sensor, noise, traffic density and speeds from its seed "
+        "(training data)",
+    )
     s.set_defaults(func=commands.simulate)
 
     c = sub.add_parser("convert", help="convert a dataset log into a scene file")
@@ -46,6 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     av2.add_argument("log_dir", type=Path, help="the log folder (with sensors/lidar/)")
     av2.add_argument("out", type=Path, help="output scene file (.h5)")
     av2.set_defaults(func=commands.convert_av2)
+    kitti = csub.add_parser("kitti", help="a KITTI odometry sequence (velodyne/*.bin, poses)")
+    kitti.add_argument("seq_dir", type=Path, help="the sequence folder (with velodyne/)")
+    kitti.add_argument("out", type=Path, help="output scene file (.h5)")
+    kitti.add_argument("--poses", type=Path, help="cam0 poses (default: SEQ/../../poses/<SEQ>.txt)")
+    kitti.add_argument("--calib", type=Path, help="calib.txt with Tr (default: SEQ/calib.txt)")
+    kitti.set_defaults(func=commands.convert_kitti)
 
     i = sub.add_parser("info", help="print a scene's summary and ground-truth statistics")
     i.add_argument("scene", type=Path)
@@ -61,10 +76,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--frame", type=int, default=0, help="frame index (default 0)")
     pl.add_argument("--out", type=Path, required=True, help="output .png")
     pl.add_argument("--extent", type=float, default=50.0, help="half width of the view (m)")
+    pl.add_argument(
+        "--pred",
+        type=Path,
+        help="predictions file (semanticflow infer): draw where its flow is wrong instead",
+    )
     pl.set_defaults(func=commands.plot)
 
     label.add_parser(sub)
     model_cmds.add_parsers(sub)
+    curves.add_parser(sub)
     eval_cmd.add_parser(sub)
     eval_cmd.add_bench_parser(sub)
     __import__("workbench.review_cmd", fromlist=["add_parser"]).add_parser(sub)

@@ -61,11 +61,13 @@ def save_json_config(cfg, path: Path) -> None:
 
 
 def simulate(args: argparse.Namespace) -> int:
-    from semanticflow_core.sim import SimConfig, simulate_scenes
+    from semanticflow_core.sim import SimConfig, sensor, simulate_scenes
 
     if args.scenes < 1:
         raise InputError("--scenes", f"must be at least 1, got {args.scenes}")
     cfg = load_json_config(SimConfig, args.config) if args.config else SimConfig()
+    if args.sensor:
+        cfg = dataclasses.replace(cfg, lidar=sensor(args.sensor))
     top = {k: v for k, v in (("frames", args.frames), ("seed", args.seed)) if v is not None}
     lidar = {
         k: v
@@ -83,6 +85,7 @@ def simulate(args: argparse.Namespace) -> int:
             args.scenes,
             progress=bar,
             on_skip=lambda p: print(f"kept {p} (already simulated with this config)"),
+            vary=args.vary,
         )
     finally:
         bar.close()
@@ -98,6 +101,18 @@ def convert_av2(args: argparse.Namespace) -> int:
     bar = _Bar("convert")
     try:
         n = run(args.log_dir, args.out, progress=bar)
+    finally:
+        bar.close()
+    print(f"wrote {args.out} ({n} frames)")
+    return 0
+
+
+def convert_kitti(args: argparse.Namespace) -> int:
+    from semanticflow_core.data.kitti import convert_kitti as run
+
+    bar = _Bar("convert")
+    try:
+        n = run(args.seq_dir, args.out, poses=args.poses, calib=args.calib, progress=bar)
     finally:
         bar.close()
     print(f"wrote {args.out} ({n} frames)")
@@ -143,13 +158,37 @@ def info(args: argparse.Namespace) -> int:
 
 
 def plot(args: argparse.Namespace) -> int:
-    from .plots import topdown_png
+    from .plots import error_png, topdown_png
 
     with open_scene(args.scene) as scene:
         if scene.num_pairs == 0:
             raise InputError(args.scene, "the scene has only one frame; a pair needs two")
         if not 0 <= args.frame < scene.num_pairs:
             raise InputError(args.scene, f"--frame must be in 0..{scene.num_pairs - 1}")
+        if args.pred is not None:
+            import h5py
+
+            from semanticflow_core.eval.evaluate import read_prediction
+
+            pair = scene.pair(args.frame)
+            if pair.frame0.flow is None or pair.ego_motion is None:
+                raise InputError(args.scene, f"frame {args.frame} has no ground-truth flow")
+            try:
+                with h5py.File(args.pred, "r") as f:
+                    flow, _, _ = read_prediction(
+                        f, pair.frame0.timestamp_ns, pair.frame0.num_points, args.pred
+                    )
+            except OSError as e:
+                raise InputError(args.pred, f"not a readable predictions file ({e})") from None
+            error_png(
+                pair,
+                flow,
+                args.out,
+                extent_m=args.extent,
+                title=f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}",
+            )
+            print(f"wrote {args.out}")
+            return 0
         topdown_png(
             scene.pair(args.frame),
             args.out,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from semanticflow_core.atomic import atomic_path
 from semanticflow_core.data import open_scene
+from semanticflow_core.errors import InputError
 from semanticflow_core.eval.evaluate import evaluate
 from semanticflow_core.eval.flow import REGION_PRESETS
 
@@ -128,13 +129,22 @@ def add_bench_parser(sub) -> None:
         help=f"comma list of {', '.join(dict.fromkeys(FLOW_METHODS + SEG_METHODS))}",
     )
     b.add_argument("--checkpoint", type=Path, help="the model for 'semanticflow'")
+    b.add_argument(
+        "--extra",
+        nargs="+",
+        default=[],
+        metavar="NAME=CKPT",
+        help="more checkpoints as rows of Tables 1 and 2 under NAME, e.g. "
+        "SemanticFlow_sup=runs/sup/best.pt (flow raw, segmentation from its masks)",
+    )
     b.add_argument("--max-pairs", type=int, help="at most this many pairs per scene")
     b.add_argument(
         "--ablation",
         type=Path,
         nargs="+",
         metavar="CKPT",
-        help="checkpoints of the Table 3 rows (one per preset): adds Table 3",
+        help="checkpoints of the Table 3 rows: adds Table 3, one row per preset, the mean "
+        "± std over the checkpoints of that preset (e.g. three training seeds)",
     )
     b.add_argument("--json", type=Path, help="also write the tables as JSON here")
     b.set_defaults(func=bench)
@@ -146,10 +156,20 @@ def bench(args: argparse.Namespace) -> int:
     from semanticflow_core.train.data import scene_files
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    extra = []
+    for item in args.extra:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise InputError("--extra", f"expected NAME=CHECKPOINT, got {item!r}")
+        extra.append((name, load_model(Path(path))))
     model = cfg = None
     if args.checkpoint:
         model, cfg, _ = load_model(args.checkpoint)
-    rows = [r.row() for r in run_bench(scene_files(args.data), methods, model, cfg, args.max_pairs)]
+    scenes = scene_files(args.data)
+    rows = [r.row() for r in run_bench(scenes, methods, model, cfg, args.max_pairs)]
+    for name, (m, c, _) in extra:
+        (r,) = run_bench(scenes, ["semanticflow"], m, c, args.max_pairs)
+        rows.append({**r.row(), "method": name})
     flow = [r for r in rows if "three_way" in r]
     seg = [r for r in rows if "pq" in r]
     if flow:
@@ -173,18 +193,19 @@ def bench(args: argparse.Namespace) -> int:
     ablation = []
     for ckpt in args.ablation or []:
         model, cfg, state = load_model(ckpt)
-        (r,) = run_bench(scene_files(args.data), ["semanticflow"], model, cfg, args.max_pairs)
+        (r,) = run_bench(scenes, ["semanticflow"], model, cfg, args.max_pairs)
         ablation.append({**r.row(), "method": cfg.preset, "step": state["step"]})
     if ablation:
         print("\nTable 3: loss ablation (3-way EPE in m; segmentation at IoU ≥ 0.5)\n")
-        print("| row | steps | BS | FS | FD | 3-way | dynamic IoU | PQ | F1 |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-        for r in ablation:
-            print(
-                f"| {r['method']} | {r['step']} | {_f(r['bs'])} | {_f(r['fs'])} | "
-                f"{_f(r['fd'])} | {_f(r['three_way'])} | {_f(r['dynamic_iou'], 3)} | "
-                f"{_f(r['pq'], 3)} | {_f(r['f1'], 3)} |"
+        print("| row | runs | steps | BS | FS | FD | 3-way | dynamic IoU | PQ | F1 |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for preset, group in _by_preset(ablation).items():
+            cells = " | ".join(
+                _mean_std(group, k, 3 if k in ("dynamic_iou", "pq", "f1") else 4)
+                for k in ("bs", "fs", "fd", "three_way", "dynamic_iou", "pq", "f1")
             )
+            steps = ",".join(sorted({str(r["step"]) for r in group}))
+            print(f"| {preset} | {len(group)} | {steps} | {cells} |")
     if args.json:
         with atomic_path(args.json) as tmp:
             tmp.write_text(
@@ -197,3 +218,20 @@ def bench(args: argparse.Namespace) -> int:
             )
         print(f"\ntables: {args.json}")
     return 0
+
+
+def _by_preset(rows: list[dict]) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for r in rows:
+        out.setdefault(r["method"], []).append(r)
+    return out
+
+
+def _mean_std(rows: list[dict], key: str, digits: int) -> str:
+    """``mean ± std`` over runs (sample std); the value alone for one run."""
+    import numpy as np
+
+    v = np.array([r[key] for r in rows], float)
+    if len(v) == 1:
+        return _f(v[0], digits)
+    return f"{_f(v.mean(), digits)} ± {_f(v.std(ddof=1), digits)}"

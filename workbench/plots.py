@@ -107,3 +107,83 @@ def _spread(mask: np.ndarray, instance: np.ndarray | None, k: int) -> np.ndarray
         members = idx[instance[idx] == i]
         out.append(members[np.linspace(0, len(members) - 1, min(k, len(members))).astype(int)])
     return np.concatenate(out)
+
+
+def error_png(
+    pair: FramePair,
+    pred_flow: np.ndarray,
+    out: str | Path,
+    extent_m: float = 40.0,
+    title: str = "",
+    dynamic_mps: float = 0.5,
+) -> Path:
+    """Where a predicted flow is wrong, top-down, two panels over the non-ground points:
+    the per-point end-point error (0–1 m), and the dynamic confusion (predicted and true
+    motion beyond ``dynamic_mps`` · dt) with the true (green) and predicted (red)
+    residual arrows of the moving objects, scaled to 1 s."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = pair.frame0
+    p = f.points
+    ground = f.ground_mask if f.ground_mask is not None else np.zeros(f.num_points, bool)
+    sel = ~ground & (np.abs(p[:, 0]) < extent_m) & (np.abs(p[:, 1]) < extent_m)
+    ego = pair.ego_flow()
+    epe = np.linalg.norm(pred_flow - f.flow, axis=1)
+    thr = dynamic_mps * pair.dt_s
+    true_dyn = np.linalg.norm(f.flow - ego, axis=1) >= thr
+    pred_dyn = np.linalg.norm(pred_flow - ego, axis=1) >= thr
+    fig, axes = plt.subplots(1, 2, figsize=(16, 8), dpi=100)
+    order = np.argsort(epe[sel])  # large errors drawn last, on top
+    idx = np.flatnonzero(sel)[order]
+    sc = axes[0].scatter(p[idx, 0], p[idx, 1], c=epe[idx], s=0.8, cmap="magma_r", vmin=0, vmax=1)
+    fig.colorbar(sc, ax=axes[0], fraction=0.04, label="EPE (m)")
+    axes[0].set_title(f"end-point error, mean {epe[sel].mean():.3f} m over non-ground points")
+    kinds = (
+        ("static, right", ~true_dyn & ~pred_dyn, "#c8c8c8", 0.4),
+        ("moving, found", true_dyn & pred_dyn, "#2ca02c", 1.2),
+        ("moving, missed", true_dyn & ~pred_dyn, "#1f77b4", 1.6),
+        ("static, moved (false dynamic)", ~true_dyn & pred_dyn, "#d62728", 1.6),
+    )
+    for name, m, colour, size in kinds:
+        k = sel & m
+        axes[1].scatter(
+            p[k, 0], p[k, 1], s=size, c=colour, linewidths=0, label=f"{name}: {int(k.sum())}"
+        )
+    arrows = _spread(sel & true_dyn, f.instance_id, 3)
+    scale = 1.0 / max(pair.dt_s, 1e-6)
+    for flow, colour, name in ((f.flow, "green", "true"), (pred_flow, "red", "predicted")):
+        r = (flow - ego)[arrows] * scale
+        axes[1].quiver(
+            p[arrows, 0],
+            p[arrows, 1],
+            r[:, 0],
+            r[:, 1],
+            angles="xy",
+            scale_units="xy",
+            scale=1.0,
+            width=0.002,
+            color=colour,
+            label=f"{name} residual (1 s)",
+        )
+    axes[1].set_title("dynamic confusion and motion")
+    legend = axes[1].legend(loc="upper right", fontsize=8, framealpha=0.9)
+    for handle in legend.legend_handles:
+        if hasattr(handle, "set_sizes"):
+            handle.set_sizes([30])
+    for ax in axes:
+        ax.scatter([0], [0], marker="^", c="magenta", s=60)
+        ax.set_xlim(-extent_m, extent_m)
+        ax.set_ylim(-extent_m, extent_m)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m, forward)")
+        ax.set_ylabel("y (m, left)")
+    fig.suptitle(title or f"frame {f.timestamp_ns}")
+    fig.tight_layout()
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out

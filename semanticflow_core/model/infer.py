@@ -30,6 +30,7 @@ from ..errors import InputError
 from ..geometry import transform_points
 from ..trace import Trace
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
+from .refine import RefineConfig, refine_rigid
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,13 @@ def predict_pair(
     return Prediction(flow.astype(np.float32), label, score, keep0, em, out, keep1)
 
 
+def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarray:
+    """``p``'s flow with its moving instances fitted rigidly to frame t+1."""
+    pc0 = pair.frame0.points
+    ego = transform_points(p.ego_motion, pc0) - pc0
+    return refine_rigid(pc0, pair.frame1.points, p.flow, p.label, ego, p.seen1, cfg).flow
+
+
 def has_ego_motion(scene: Scene) -> bool:
     """Every pair has an ego motion from poses or a stored ``ego_motion``."""
     poses = all(scene.has_key(i, "pose") for i in range(len(scene)))
@@ -142,18 +150,21 @@ def infer_scene(
     device: str = "cpu",
     progress: Callable[[int, int], None] | None = None,
     coarse: CoarseConfig | None = None,
+    refine: RefineConfig | None = None,
 ) -> int:
     """Predict every pair of ``scene`` into ``out`` (atomically); returns frames written.
-    Without poses, F_ego is the coarse stage's (``coarse``: the run's CoarseConfig)."""
+    Without poses, F_ego is the coarse stage's (``coarse``: the run's CoarseConfig).
+    ``refine`` replaces each moving instance's flow by its rigid fit (:mod:`.refine`)."""
     egos = None if has_ego_motion(scene) else coarse_ego_motions(scene, coarse or CoarseConfig())
     with SceneWriter(out, attrs=attrs) as w:
         for i, pair in enumerate(scene.pairs()):
             em = None if egos is None else egos[i]
             p = predict_pair(model, pair, crop_m, remove_ground, device=device, ego_motion=em)
+            flow = p.flow if refine is None else refined_flow(pair, p, refine)
             w.add_group(
                 pair.frame0.timestamp_ns,
                 {
-                    "flow": p.flow,
+                    "flow": flow,
                     "label": p.label,
                     "label_score": p.score,
                     "ego_motion": p.ego_motion,

@@ -116,3 +116,39 @@ def test_bench_runs_every_method_on_the_same_frames(sim_scene, tmp_path):
     _one_line_error(
         run("bench", "--data", sim_scene, "--methods", "semanticflow"), "needs --checkpoint"
     )
+
+
+def test_bench_extra_rows_and_table3_mean_std(sim_scene, tmp_path):
+    from pathlib import Path
+
+    ckpt = Path(__file__).resolve().parents[2] / "checkpoints" / "tiny.pt"
+    res = run(
+        "bench",
+        "--data",
+        sim_scene,
+        "--methods",
+        "semanticflow,semanticflow_rigid",
+        "--checkpoint",
+        ckpt,
+        "--extra",
+        f"again={ckpt}",
+        "--ablation",
+        ckpt,
+        ckpt,
+        "--max-pairs",
+        "1",
+        "--json",
+        tmp_path / "b.json",
+    )
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "b.json").read_text())
+    rows = {r["method"]: r for r in doc["rows"] if "three_way" in r}
+    # The same checkpoint under another name scores the same; refinement changes the flow.
+    assert rows["again"]["three_way"] == rows["semanticflow"]["three_way"]
+    assert rows["semanticflow_rigid"]["three_way"] != rows["semanticflow"]["three_way"]
+    # Two runs of one preset give one Table 3 row: their mean, and a zero spread.
+    line = next(x for x in res.stdout.splitlines() if x.startswith("| tiny | 2 |"))
+    assert f"{rows['semanticflow']['three_way']:.4f} ± 0.0000" in line
+    _one_line_error(
+        run("bench", "--data", sim_scene, "--extra", "nameless"), "expected NAME=CHECKPOINT"
+    )

@@ -1,0 +1,52 @@
+"""Rigid refinement: a noisy predicted flow of a rigid object is replaced by the exact
+motion; static instances and the background keep the network's flow."""
+
+import numpy as np
+
+from semanticflow_core.geometry import make_se3, rot_zyx
+from semanticflow_core.model.refine import RefineConfig, refine_rigid, rigid_fit
+
+
+def _car(rng, n=400):
+    """Points on the faces of a 4 x 2 x 1.5 m box at x = 10."""
+    u = rng.uniform(-1, 1, (n, 3)) * [2.0, 1.0, 0.75]
+    face = rng.integers(0, 3, n)
+    u[np.arange(n), face] = np.sign(u[np.arange(n), face]) * np.array([2.0, 1.0, 0.75])[face]
+    return u + [10.0, 0.0, 0.75]
+
+
+def test_rigid_fit_recovers_a_motion():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(50, 3))
+    T = make_se3(rot_zyx(0.3, 0.05, -0.02), np.array([1.0, -2.0, 0.1]))
+    np.testing.assert_allclose(rigid_fit(src, src @ T[:3, :3].T + T[:3, 3]), T, atol=1e-9)
+
+
+def test_noisy_moving_instance_is_snapped_to_its_rigid_motion():
+    rng = np.random.default_rng(1)
+    car, wall = (
+        _car(rng),
+        np.c_[rng.uniform(0, 20, (300, 1)), np.full((300, 1), 8.0), rng.uniform(0, 3, (300, 1))],
+    )
+    pc0 = np.concatenate([car, wall])
+    T = make_se3(rot_zyx(0.04, 0, 0), np.array([1.2, 0.1, 0.0]))  # 12 m/s, turning
+    true = np.concatenate([car @ T[:3, :3].T + T[:3, 3] - car, np.zeros((300, 3))])
+    pc1 = pc0 + true  # every point seen again (no sampling noise)
+    label = np.r_[np.full(400, 3), np.full(300, 5)]
+    noisy = true + rng.normal(0, 0.08, true.shape) + [0.1, 0.0, 0.0] * (label == 3)[:, None]
+    noisy[label == 5] = rng.normal(0, 0.01, (300, 3))  # the wall: barely moving, kept
+    out = refine_rigid(
+        pc0.astype(np.float32),
+        pc1.astype(np.float32),
+        noisy.astype(np.float32),
+        label,
+        np.zeros_like(noisy),
+    )
+    assert out.refined.tolist() == [3]
+    car_err = np.linalg.norm(out.flow[label == 3] - true[label == 3], axis=1)
+    raw_err = np.linalg.norm(noisy[label == 3] - true[label == 3], axis=1)
+    assert car_err.max() < 1e-3 < 0.1 < raw_err.mean()
+    np.testing.assert_array_equal(out.flow[label == 5], noisy[label == 5].astype(np.float32))
+    # A fit that would move the flow further than allowed is refused.
+    strict = RefineConfig(max_change_m=0.01)
+    assert refine_rigid(pc0, pc1, noisy, label, np.zeros_like(noisy), cfg=strict).refined.size == 0
