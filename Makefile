@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint bench bench-learning sample-logs checkpoint clean
+.PHONY: demo test lint bench bench-learning sample-logs checkpoint checkpoint-varied clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -50,24 +50,37 @@ bench-learning: $(STAMP)
 sample-logs: $(STAMP)
 	$(BIN)/semanticflow simulate sample_logs --scenes 2 --frames 8 --seed 7
 
-# Retrains the shipped checkpoints/tiny.pt (docs/model.md, "The recipe"): 80 varied
-# simulated scenes of 6 frames (training seeds, family 11000; sensors vlp32/av2/kitti,
-# traffic density, speeds and noise drawn per scene), pseudo-labelled, then 3500
-# self-supervised steps validated every 250 on 4 scenes of family 12000; the best
-# validation checkpoint is shipped (about 80 minutes on 2 CPU cores). Interrupted? Run it
-# again: simulation and training resume, finished labels are kept.
-DATA := runs/v2
-TRAIN_DATA := $(DATA)/train_11000_80x6v
-VAL_DATA := $(DATA)/val_12000_4x6v
+# Retrains the shipped checkpoints/tiny.pt: 48 simulated scenes of 8 frames with the
+# default street and sensor (training seeds, family 11000), pseudo-labelled, then 1000
+# self-supervised steps of the tiny network (about 25 minutes on 2 CPU cores).
+# Interrupted? Run it again: simulation, labels and training resume.
+TRAIN_DATA := runs/learning/train_11000_48x8
 checkpoint: $(STAMP)
-	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 80 --frames 6 --seed 11000 --vary
-	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 4 --frames 6 --seed 12000 --vary
-	for f in $(TRAIN_DATA)/scene_???.h5; do \
+	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 48 --frames 8 --seed 11000
+	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_*.h5
+	if [ -f runs/tiny/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --preset tiny --steps 1000 --out runs/tiny $$R
+	$(BIN)/semanticflow export-checkpoint runs/tiny/last.pt checkpoints/tiny.pt
+
+# The recipe of the shipped-model issue (docs/model.md, "The recipe"), into
+# checkpoints/tiny_varied.pt: 80 varied scenes of 6 frames (family 11000; sensors
+# vlp32/av2/kitti, traffic density, speeds and noise drawn per scene), pseudo-labelled,
+# 3500 self-supervised steps validated every 250 on 4 varied scenes of family 12000, the
+# best validation checkpoint exported (67 minutes of training on 2 CPU cores). It is
+# better on simulated validation scenes and worse on the real AV2 and KITTI data than
+# tiny.pt, so it is not the shipped model (checkpoints/README.md).
+VDATA := runs/v2
+VTRAIN := $(VDATA)/train_11000_80x6v
+VVAL := $(VDATA)/val_12000_4x6v
+checkpoint-varied: $(STAMP)
+	$(BIN)/semanticflow simulate $(VTRAIN) --scenes 80 --frames 6 --seed 11000 --vary
+	$(BIN)/semanticflow simulate $(VVAL) --scenes 4 --frames 6 --seed 12000 --vary
+	for f in $(VTRAIN)/scene_???.h5; do \
 	  [ -f $${f%.h5}.labels.h5 ] || $(BIN)/semanticflow label $$f || exit 1; done
-	if [ -f $(DATA)/tiny/last.pt ]; then R=--resume; fi; \
-	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --val $(VAL_DATA) --preset tiny \
-	  --out $(DATA)/tiny $$R
-	$(BIN)/semanticflow export-checkpoint $(DATA)/tiny/best.pt checkpoints/tiny.pt
+	if [ -f $(VDATA)/tiny/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --data $(VTRAIN) --val $(VVAL) --preset tiny \
+	  --out $(VDATA)/tiny $$R
+	$(BIN)/semanticflow export-checkpoint $(VDATA)/tiny/best.pt checkpoints/tiny_varied.pt
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

@@ -50,3 +50,27 @@ def test_inference_without_poses_uses_the_coarse_ego_motion(sim_scene, tmp_path)
             assert np.linalg.norm(err[:3, 3]) < 0.05
             every = icp_ego_motion(frames[i].points, frames[i + 1].points, cfg.ego).transform
             assert not np.allclose(every, want[i])
+
+
+def test_refine_rigid_changes_only_moving_instances(sim_scene, tmp_path):
+    from pathlib import Path
+
+    from semanticflow_core.model.refine import RefineConfig
+    from semanticflow_core.train.checkpoint import load_model
+
+    ckpt = Path(__file__).resolve().parents[3] / "checkpoints" / "tiny.pt"
+    model, cfg, _ = load_model(ckpt)
+    with open_scene(sim_scene) as scene:
+        infer_scene(model, scene, tmp_path / "raw.h5", cfg.data.range_m, True, {})
+        infer_scene(
+            model, scene, tmp_path / "rigid.h5", cfg.data.range_m, True, {}, refine=RefineConfig()
+        )
+    with h5py.File(tmp_path / "raw.h5") as a, h5py.File(tmp_path / "rigid.h5") as b:
+        changed = 0
+        for k in a:
+            diff = np.linalg.norm(a[k]["flow"][()] - b[k]["flow"][()], axis=1) > 0
+            label = a[k]["label"][()]
+            np.testing.assert_array_equal(label, b[k]["label"][()])
+            assert not diff[label == 0].any()  # background and unseen points keep theirs
+            changed += int(diff.sum())
+        assert changed > 0
