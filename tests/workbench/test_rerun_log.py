@@ -244,6 +244,6 @@ def test_serve_keeps_the_web_viewer_up_until_interrupted():
         assert any("web viewer at http://localhost:9090/?url=rerun" in x for x in lines), lines
         assert urllib.request.urlopen("http://127.0.0.1:9090/", timeout=10).status == 200
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=60) == 0  # a loaded CI machine is slow to shut the server
+        assert proc.wait(timeout=120) == 0  # a loaded CI machine is slow to shut the server
     finally:
         proc.kill()

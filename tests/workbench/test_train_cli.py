@@ -130,6 +130,6 @@ def test_bench_prints_table_3_from_ablation_checkpoints(trained, tmp_path):
         tmp_path / "t.json",
     )
     assert res.returncode == 0, res.stderr
-    assert "Table 3: loss ablation" in res.stdout and "| tiny | 2 |" in res.stdout
+    assert "Table 3: loss ablation" in res.stdout and "| tiny | 1 | 2 |" in res.stdout
     (row,) = json.loads((tmp_path / "t.json").read_text())["ablation"]
     assert row["method"] == "tiny" and row["three_way"] is not None
