@@ -78,17 +78,32 @@ def topdown_png(
             color="black",
             label="residual flow (1 s)",
         )
-    ax.scatter([0], [0], marker="^", c="magenta", s=60, label="ego")
+    _top_down_axes(ax, extent_m, ego_label="ego")
+    ax.set_title(title or f"frame {f.timestamp_ns}: {f.num_points} points")
+    _legend(ax)
+    return _save(fig, out)
+
+
+def _top_down_axes(ax, extent_m: float, ego_label: str | None = None) -> None:
+    """The ego marker, a square view of ``extent_m`` either way, and the axis labels."""
+    ax.scatter([0], [0], marker="^", c="magenta", s=60, label=ego_label)
     ax.set_xlim(-extent_m, extent_m)
     ax.set_ylim(-extent_m, extent_m)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, forward)")
     ax.set_ylabel("y (m, left)")
-    ax.set_title(title or f"frame {f.timestamp_ns}: {f.num_points} points")
+
+
+def _legend(ax) -> None:
     legend = ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
     for handle in legend.legend_handles:  # equal, readable legend markers
         if hasattr(handle, "set_sizes"):
             handle.set_sizes([30])
+
+
+def _save(fig, out: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(out)
     with atomic_path(out) as tmp:
@@ -169,21 +184,8 @@ def error_png(
             label=f"{name} residual (1 s)",
         )
     axes[1].set_title("dynamic confusion and motion")
-    legend = axes[1].legend(loc="upper right", fontsize=8, framealpha=0.9)
-    for handle in legend.legend_handles:
-        if hasattr(handle, "set_sizes"):
-            handle.set_sizes([30])
     for ax in axes:
-        ax.scatter([0], [0], marker="^", c="magenta", s=60)
-        ax.set_xlim(-extent_m, extent_m)
-        ax.set_ylim(-extent_m, extent_m)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m, forward)")
-        ax.set_ylabel("y (m, left)")
+        _top_down_axes(ax, extent_m)
+    _legend(axes[1])
     fig.suptitle(title or f"frame {f.timestamp_ns}")
-    fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return out
+    return _save(fig, out)
