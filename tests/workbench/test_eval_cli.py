@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from semanticflow_core.data import SceneWriter, open_scene
 from semanticflow_core.eval.objects import dynamic_objects
@@ -143,8 +144,9 @@ def test_bench_extra_rows_and_table3_mean_std(sim_scene, tmp_path):
     assert res.returncode == 0, res.stderr
     doc = json.loads((tmp_path / "b.json").read_text())
     rows = {r["method"]: r for r in doc["rows"] if "three_way" in r}
-    # The same checkpoint under another name scores the same; refinement changes the flow.
-    assert rows["again"]["three_way"] == rows["semanticflow"]["three_way"]
+    # The same checkpoint under another name scores the same (up to float32 summation
+    # order across torch's threads: CI saw 7e-7 relative); refinement changes the flow.
+    assert rows["again"]["three_way"] == pytest.approx(rows["semanticflow"]["three_way"], rel=1e-5)
     assert rows["semanticflow_rigid"]["three_way"] != rows["semanticflow"]["three_way"]
     # Two runs of one preset give one Table 3 row: their mean, and a zero spread.
     line = next(x for x in res.stdout.splitlines() if x.startswith("| tiny | 2 |"))
