@@ -2,8 +2,9 @@
 ``../shared/data`` (never trained or tuned on).
 
 AV2 (flow labels): the paper's Tables 1 and 2 on the pair — ego motion only, ICP-Flow-style,
-the network raw and rigidly refined; coarse labels and DBSCAN for segmentation — and the
-targets BS ≤ 0.02 and FD ≤ ½ of ego-only's FD. KITTI (poses, no labels): per pair, the
+the network raw and rigidly refined; its flow-decoded instances and mask argmax, coarse
+labels and DBSCAN for segmentation — and the targets BS ≤ 0.02 and FD ≤ ½ of ego-only's
+FD. KITTI (poses, no labels): per pair, the
 median over the non-ground points the network sees of |F − F_ego| with F_ego from KITTI's
 poses, against ICP-Flow-style in the same run; target median ≤ 0.03 m. A few moving
 objects cannot move a median, so it measures the flow added to static background.
@@ -55,7 +56,15 @@ def main() -> None:
         convert_av2(AV2, av2)
         convert_kitti(KITTI, kitti)
 
-        methods = ["ego", "icpflow", "semanticflow", "semanticflow_rigid", "coarse", "dbscan"]
+        methods = [
+            "ego",
+            "icpflow",
+            "semanticflow",
+            "semanticflow_rigid",
+            "semanticflow_argmax",
+            "coarse",
+            "dbscan",
+        ]
         rows = {r.name: r.row() for r in run_bench([av2], methods, model, cfg)}
         flow = [m for m in methods if "three_way" in rows[m]]
         table(

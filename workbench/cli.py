@@ -81,6 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="predictions file (semanticflow infer): draw where its flow is wrong instead",
     )
+    pl.add_argument(
+        "--instances",
+        action="store_true",
+        help="with --pred: draw the true moving objects, the mask argmax and the moving "
+        "instances instead of the flow error",
+    )
     pl.set_defaults(func=commands.plot)
 
     label.add_parser(sub)

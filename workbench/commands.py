@@ -158,13 +158,15 @@ def info(args: argparse.Namespace) -> int:
 
 
 def plot(args: argparse.Namespace) -> int:
-    from .plots import error_png, topdown_png
+    from .plots import error_png, instances_png, topdown_png
 
     with open_scene(args.scene) as scene:
         if scene.num_pairs == 0:
             raise InputError(args.scene, "the scene has only one frame; a pair needs two")
         if not 0 <= args.frame < scene.num_pairs:
             raise InputError(args.scene, f"--frame must be in 0..{scene.num_pairs - 1}")
+        if args.instances and args.pred is None:
+            raise InputError("--instances", "needs --pred PRED.h5")
         if args.pred is not None:
             import h5py
 
@@ -173,13 +175,24 @@ def plot(args: argparse.Namespace) -> int:
             pair = scene.pair(args.frame)
             if pair.frame0.flow is None or pair.ego_motion is None:
                 raise InputError(args.scene, f"frame {args.frame} has no ground-truth flow")
+            ts, n = pair.frame0.timestamp_ns, pair.frame0.num_points
             try:
                 with h5py.File(args.pred, "r") as f:
-                    flow, _, _ = read_prediction(
-                        f, pair.frame0.timestamp_ns, pair.frame0.num_points, args.pred
-                    )
+                    flow, instance, _ = read_prediction(f, ts, n, args.pred)
+                    label = _labels(f[str(ts)], args.pred, ts) if args.instances else None
             except OSError as e:
                 raise InputError(args.pred, f"not a readable predictions file ({e})") from None
+            if args.instances:
+                instances_png(
+                    pair,
+                    label,
+                    instance,
+                    args.out,
+                    extent_m=args.extent,
+                    title=f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}",
+                )
+                print(f"wrote {args.out}")
+                return 0
             error_png(
                 pair,
                 flow,
@@ -197,6 +210,12 @@ def plot(args: argparse.Namespace) -> int:
         )
     print(f"wrote {args.out}")
     return 0
+
+
+def _labels(group, path: Path, ts: int):
+    if "label" not in group:
+        raise InputError(path, f"frame {ts} lacks 'label'")
+    return group["label"][()]
 
 
 def demo(args: argparse.Namespace) -> int:

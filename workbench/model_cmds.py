@@ -47,7 +47,12 @@ def add_parsers(sub) -> None:
     t.add_argument("--rerun-frame", type=int, help="validation frame (default: the middle)")
     t.set_defaults(func=train)
 
-    i = sub.add_parser("infer", help="predict flow and labels for a scene")
+    i = sub.add_parser(
+        "infer",
+        help="predict flow, mask labels and moving instances for a scene",
+        description="Writes flow, label (argmax of the masks), instance (the moving "
+        "instances decoded from the flow, docs/model.md) and their scores per frame.",
+    )
     i.add_argument("scene", type=Path)
     i.add_argument("--checkpoint", type=Path, required=True)
     i.add_argument("--out", type=Path, required=True, help="predictions file (.h5)")
@@ -154,6 +159,9 @@ def _live_view(args: argparse.Namespace, cfg: TrainConfig):
 
 
 def infer(args: argparse.Namespace) -> int:
+    import json
+
+    from semanticflow_core.model.instances import InstanceConfig
     from semanticflow_core.model.refine import RefineConfig
 
     model, cfg, state = load_model(args.checkpoint, args.device, preset=args.preset)
@@ -176,6 +184,7 @@ def infer(args: argparse.Namespace) -> int:
                     "scene": scene.path.name,
                     "kind": "semanticflow-predictions",
                     "refine": args.refine or "none",
+                    "instances": json.dumps(InstanceConfig().to_dict()),
                 },
                 device=args.device,
                 progress=bar,

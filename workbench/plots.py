@@ -189,3 +189,46 @@ def error_png(
     _legend(axes[1])
     fig.suptitle(title or f"frame {f.timestamp_ns}")
     return _save(fig, out)
+
+
+def instances_png(
+    pair: FramePair,
+    label: np.ndarray,
+    instance: np.ndarray,
+    out: str | Path,
+    extent_m: float = 40.0,
+    title: str = "",
+) -> Path:
+    """Moving-object segmentation, top-down, three panels over the non-ground points: the
+    true moving objects, the mask head's argmax l̂ (the paper's instances) and the
+    instances of :mod:`semanticflow_core.model.instances` (what ``bench`` scores); each id
+    in its own colour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from semanticflow_core.eval.objects import dynamic_objects
+
+    f = pair.frame0
+    p = f.points
+    ground = f.ground_mask if f.ground_mask is not None else np.zeros(f.num_points, bool)
+    sel = ~ground & (np.abs(p[:, 0]) < extent_m) & (np.abs(p[:, 1]) < extent_m)
+    panels = [
+        ("mask argmax l̂ (slots > 0)", label),
+        ("instances (p_fg > 0.5, grouped by distance and flow)", instance),
+    ]
+    if f.flow is not None and pair.ego_motion is not None:
+        panels.insert(0, ("true moving objects", dynamic_objects(pair)))
+    fig, axes = plt.subplots(1, len(panels), figsize=(8 * len(panels), 8), dpi=90)
+    cmap = plt.get_cmap("tab20")
+    for ax, (name, ids) in zip(np.atleast_1d(axes), panels, strict=True):
+        off = sel & (ids <= 0)
+        ax.scatter(p[off, 0], p[off, 1], s=0.4, c="#c8c8c8", linewidths=0, label="none")
+        on = sel & (ids > 0)
+        ax.scatter(p[on, 0], p[on, 1], s=1.6, c=cmap(ids[on] % 20), linewidths=0)
+        ax.set_title(f"{name}: {len(np.unique(ids[on]))} ids, {int(on.sum())} points")
+        _top_down_axes(ax, extent_m)
+    first = np.atleast_1d(axes)[0]
+    first.set_title(f"{title or f'frame {f.timestamp_ns}'}\n{first.get_title()}")
+    return _save(fig, out)

@@ -4,10 +4,12 @@ with the run time per frame beside the accuracy.
 Flow methods: ``ego`` (ego motion only), ``nsfp``, ``icpflow``, ``semanticflow`` (needs a
 checkpoint) and ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
 rigid``). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
-``ward``, ``semanticflow``. Flow is scored by the 3-way EPE and dynamic IoU, segmentation
-against the moving objects, both over the evaluation region (:mod:`.evaluate`). Methods
-without confidences give every segment score 1 for AP. The coarse stage's time is its
-whole scene's labelling time per frame (it needs the sequence for DUFOMap).
+``ward``, ``semanticflow`` (the moving instances decoded from its flow,
+:mod:`..model.instances`) and ``semanticflow_argmax`` (the paper's l̂ = argmax m). Flow
+is scored by the 3-way EPE and dynamic IoU, segmentation against the moving objects,
+both over the evaluation region (:mod:`.evaluate`). Methods without confidences give
+every segment score 1 for AP. The coarse stage's time is its whole scene's labelling time
+per frame (it needs the sequence for DUFOMap).
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ from .scoring import score_pair
 from .segmentation import binary_counts
 
 FLOW_METHODS = ("ego", "nsfp", "icpflow", "semanticflow", "semanticflow_rigid")
-SEG_METHODS = ("coarse", "dbscan", "ward", "semanticflow")
+SEG_METHODS = ("coarse", "dbscan", "ward", "semanticflow", "semanticflow_argmax")
+MODEL_METHODS = ("semanticflow", "semanticflow_rigid", "semanticflow_argmax")
 
 
 @dataclass
@@ -73,7 +76,7 @@ def run_bench(
     unknown = sorted(set(methods) - set(FLOW_METHODS) - set(SEG_METHODS))
     if unknown:
         raise InputError("--methods", f"unknown: {', '.join(unknown)}")
-    if {"semanticflow", "semanticflow_rigid"} & set(methods) and model is None:
+    if set(MODEL_METHODS) & set(methods) and model is None:
         raise InputError("--methods", "semanticflow needs --checkpoint")
     region = REGION_PRESETS["opensceneflow"]
     nsfp = nsfp or NSFPConfig()
@@ -167,4 +170,6 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
     )
     if m == "semanticflow_rigid":
         return refined_flow(pair, p, RefineConfig()), None, None
-    return p.flow, p.label, p.score
+    if m == "semanticflow_argmax":
+        return None, p.label, p.score
+    return p.flow, p.instance, p.instance_score

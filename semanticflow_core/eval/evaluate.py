@@ -5,9 +5,11 @@ averaged over frames, and pooled), AV2 2024 bucketed normalised EPE, dynamic IoU
 (predicted residual ≥ 0.5 m/s·dt against the ground truth's), strict/relaxed accuracy,
 outliers and angle error (point-weighted over all frames).
 
-Segmentation (over the same points): predicted labels against the *moving* ground-truth
-objects (:func:`~.objects.dynamic_objects`), since mask slot 0 is the static background:
-AP (segment score = mean ``label_score`` of its points, 1.0 when the file has none), PQ,
+Segmentation (over the same points): the predicted moving instances (``instance`` where
+the file has it, as ``infer`` writes, else ``label``, whose slot 0 is the static
+background) against the *moving* ground-truth objects (:func:`~.objects.dynamic_objects`):
+AP (segment score = mean ``instance_score``, else ``label_score``, of its points, 1.0
+when the file has neither), PQ,
 F1, precision and recall pooled at IoU ≥ 0.5, mIoU (Hungarian, per frame, averaged) and
 the Rand index over the points in a predicted segment or a moving object (averaged).
 Objects under ``min_gt_points`` points are ignored.
@@ -125,9 +127,10 @@ def read_prediction(f: h5py.File, ts: int, n: int, path: Path) -> tuple[np.ndarr
     if key not in f:
         raise InputError(path, f"no prediction for frame {ts}")
     g = f[key]
+    seg, conf = ("instance", "instance_score") if "instance" in g else ("label", "label_score")
     try:
         flow = np.asarray(g["flow"][()], np.float32)
-        label = np.asarray(g["label"][()], np.int64)
+        label = np.asarray(g[seg][()], np.int64)
     except KeyError as e:
         raise InputError(path, f"frame {ts} lacks {e}") from None
     if flow.shape != (n, 3) or label.shape != (n,):
@@ -136,7 +139,9 @@ def read_prediction(f: h5py.File, ts: int, n: int, path: Path) -> tuple[np.ndarr
             f"frame {ts}: prediction for {len(flow)} points, the scene "
             f"frame has {n} (predictions of another scene?)",
         )
-    score = np.asarray(g["label_score"][()], np.float64) if "label_score" in g else np.ones(n)
+    score = np.asarray(g[conf][()], np.float64) if conf in g else np.ones(n)
+    if score.shape != (n,):
+        raise InputError(path, f"frame {ts}: {conf} has shape {score.shape}, not ({n},)")
     return flow, label, score
 
 

@@ -254,6 +254,6 @@ def _model_metrics(
     gt_dyn = pair.dynamic_mask() & mask
     out["flow/dynamic_iou"] = binary_counts(pair.dynamic_mask(pred.flow)[mask], gt_dyn[mask]).iou
     seg = SegScores(min_gt_points=min_gt_points)
-    seg.add(pred.label, objects, pred.score)
+    seg.add(pred.instance, objects, pred.instance_score)  # as bench scores the model
     out.update({f"seg/{k}": v for k, v in seg.summary().items()})
     return out

@@ -1,7 +1,9 @@
 """Inference over a scene: every point of every frame with a successor gets a flow and a
 label, written in the predictions layout of DESIGN.md (``flow`` (N, 3), ``label`` (N,
-int32, argmax of M)), plus ``label_score`` (N, the softmax probability of that label:
-segment confidences for AP) and the ``ego_motion`` used.
+int32, argmax of M)), plus ``label_score`` (N, the softmax probability of that label),
+``instance`` (N, int32: the mask head's foreground grouped into instances by distance
+and flow, :mod:`.instances`, which is what ``eval`` and ``bench`` score),
+``instance_score`` (their confidences, for AP) and the ``ego_motion`` used.
 
 Points the network does not see (ground, when the run removed it; points outside the
 training crop) get the ego flow and label 0. F_ego comes from the poses; a scene without
@@ -29,6 +31,7 @@ from ..data.scene import Scene, SceneWriter
 from ..errors import InputError
 from ..geometry import transform_points
 from ..trace import Trace
+from .instances import InstanceConfig, instance_scores, instances_of
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
 
@@ -36,7 +39,10 @@ from .refine import RefineConfig, refine_rigid
 @dataclass(frozen=True)
 class Prediction:
     """A pair's prediction over all points of t: flow (N, 3), label (N,), and the network's
-    output on the points it saw (``seen``), with each GRU iteration when asked for."""
+    output on the points it saw (``seen``), with each GRU iteration when asked for.
+    ``instance`` are the instances of the mask head's foreground, grouped by distance and
+    flow (:mod:`.instances`), with their confidences ``instance_score``; ``label`` is the
+    paper's argmax of the masks."""
 
     flow: np.ndarray
     label: np.ndarray
@@ -44,6 +50,8 @@ class Prediction:
     seen: np.ndarray
     ego_motion: np.ndarray
     output: ModelOutput
+    instance: np.ndarray  # (N,) int32, 0 = no moving instance
+    instance_score: np.ndarray  # (N,) float32
     seen1: np.ndarray | None = None  # (M,) bool, the points of t+1 the network saw
 
 
@@ -57,6 +65,7 @@ def predict_pair(
     keep_iterations: bool = False,
     ego_motion: np.ndarray | None = None,
     trace: Trace | None = None,
+    instances: InstanceConfig | None = None,
 ) -> Prediction:
     """Run the network on one pair (see the module docstring for unseen points).
 
@@ -102,6 +111,13 @@ def predict_pair(
     flow[keep0] = out.flow.cpu().numpy()
     label[keep0] = arg.cpu().numpy().astype(np.int32)
     score[keep0] = prob.cpu().numpy()
+    flow = flow.astype(np.float32)  # as written: instances are those of the stored flow
+    fg_prob = np.zeros(f0.num_points, np.float32)  # unseen points are background
+    fg_prob[keep0] = 1.0 - torch.sigmoid(out.logits[:, 0]).cpu().numpy()  # L_BF's p_fg
+    instance = instances_of(
+        f0.points, flow, fg_prob > 0.5, pair.dt_s, instances or InstanceConfig()
+    )
+    instance_score = instance_scores(instance, fg_prob)
     if trace is not None:
         ts = f0.timestamp_ns
         for k, (fk, mk) in enumerate(out.iterations, start=1):
@@ -110,16 +126,17 @@ def predict_pair(
             label_k[keep0] = mk.argmax(dim=1).cpu().numpy()
             trace.put("model/gru", f"flow_{k}", flow_k.astype(np.float32), ts)
             trace.put("model/gru", f"label_{k}", label_k, ts)
-        for key, value in (("flow", flow), ("label", label), ("score", score), ("seen", keep0)):
+        outputs = {"flow": flow, "label": label, "score": score, "seen": keep0}
+        for key, value in {**outputs, "instance": instance}.items():
             trace.put("model/output", key, value, ts)
-    return Prediction(flow.astype(np.float32), label, score, keep0, em, out, keep1)
+    return Prediction(flow, label, score, keep0, em, out, instance, instance_score, keep1)
 
 
 def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarray:
     """``p``'s flow with its moving instances fitted rigidly to frame t+1."""
     pc0 = pair.frame0.points
     ego = transform_points(p.ego_motion, pc0) - pc0
-    return refine_rigid(pc0, pair.frame1.points, p.flow, p.label, ego, p.seen1, cfg).flow
+    return refine_rigid(pc0, pair.frame1.points, p.flow, p.instance, ego, p.seen1, cfg).flow
 
 
 def has_ego_motion(scene: Scene) -> bool:
@@ -167,6 +184,8 @@ def infer_scene(
                     "flow": flow,
                     "label": p.label,
                     "label_score": p.score,
+                    "instance": p.instance,
+                    "instance_score": p.instance_score,
                     "ego_motion": p.ego_motion,
                 },
             )

@@ -48,6 +48,29 @@ def test_ego_only_predictions(sim_scene, tmp_path):
     assert res.returncode == 0
 
 
+def test_eval_scores_the_instances_when_the_file_has_them(sim_scene, tmp_path):
+    # label (argmax of the masks) all background, instance the true moving objects: the
+    # segmentation is scored on instance, as infer writes it.
+    scene = open_scene(sim_scene)
+    with SceneWriter(tmp_path / "inst.h5") as w:
+        for pair in scene.pairs():
+            n = pair.frame0.num_points
+            w.add_group(
+                pair.frame0.timestamp_ns,
+                {
+                    "flow": pair.frame0.flow,
+                    "label": np.zeros(n, np.int32),
+                    "label_score": np.ones(n, np.float32),
+                    "instance": dynamic_objects(pair).astype(np.int32),
+                    "instance_score": np.ones(n, np.float32),
+                },
+            )
+    res = run("eval", tmp_path / "inst.h5", "--gt", sim_scene, "--json", tmp_path / "m.json")
+    assert res.returncode == 0, res.stderr
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["seg"]["pq"] == pytest.approx(1.0) and m["seg"]["recall"] == pytest.approx(1.0)
+
+
 def test_eval_bad_input(sim_scene, tmp_path):
     _one_line_error(run("eval", tmp_path / "none.h5", "--gt", sim_scene), "no such file")
     scene = open_scene(sim_scene)
@@ -128,7 +151,7 @@ def test_bench_extra_rows_and_table3_mean_std(sim_scene, tmp_path):
         "--data",
         sim_scene,
         "--methods",
-        "semanticflow,semanticflow_rigid",
+        "semanticflow,semanticflow_rigid,semanticflow_argmax",
         "--checkpoint",
         ckpt,
         "--extra",
@@ -144,6 +167,10 @@ def test_bench_extra_rows_and_table3_mean_std(sim_scene, tmp_path):
     assert res.returncode == 0, res.stderr
     doc = json.loads((tmp_path / "b.json").read_text())
     rows = {r["method"]: r for r in doc["rows"] if "three_way" in r}
+    seg = {r["method"]: r for r in doc["rows"] if "pq" in r}
+    # The paper's argmax decoding is a segmentation row of its own, with no flow.
+    assert "semanticflow_argmax" in seg and "semanticflow_argmax" not in rows
+    assert {"semanticflow", "again"} <= set(seg)
     # The same checkpoint under another name scores the same (up to float32 summation
     # order across torch's threads: CI saw 7e-7 relative); refinement changes the flow.
     assert rows["again"]["three_way"] == pytest.approx(rows["semanticflow"]["three_way"], rel=1e-5)

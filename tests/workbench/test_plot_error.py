@@ -36,3 +36,17 @@ def test_error_picture_and_refusals(sim_scene, tmp_path):
         "not a readable predictions file",
     )
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "y.png").exists()
+
+
+def test_instances_picture(sim_scene, tmp_path):
+    scene = open_scene(sim_scene)
+    pred = tmp_path / "pred.h5"
+    _pred(pred, scene, lambda p: p.frame0.flow)
+    out = tmp_path / "inst.png"
+    res = run("plot", sim_scene, "--frame", 0, "--pred", pred, "--instances", "--out", out)
+    assert res.returncode == 0, res.stderr
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    _one_line_error(
+        run("plot", sim_scene, "--instances", "--out", tmp_path / "z.png"), "needs --pred"
+    )
+    assert not (tmp_path / "z.png").exists()

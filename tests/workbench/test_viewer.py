@@ -119,6 +119,9 @@ def test_layer_toggles_and_colour_by(app):
     assert (cols[dyn] == palette.DYNAMIC).all() and (cols[~dyn] == palette.BACKGROUND).all()
     app.colour_by.value = "loss: chamfer"
     assert np.array_equal(app.handles["pc0"].colors, palette.heat(st.losses["chamfer"].per_point))
+    app.colour_by.value = "predicted instance"  # the moving instances bench scores
+    cols = app.handles["pc0"].colors
+    assert np.array_equal(cols, palette.instance_colours(st.prediction.instance))
     app.colour_by.value = "instance"
     app.point_size.value = 0.1
     assert app.handles["pc0"].point_size == pytest.approx(0.1)
@@ -133,6 +136,7 @@ def test_click_shows_the_nearest_points_values(app):
     assert values["psi"] == st.labels.dufo[i] and values["cluster"] == st.labels.cluster[i]
     np.testing.assert_allclose(values["gt_flow"], st.pair.frame0.flow[i], rtol=1e-6)
     np.testing.assert_allclose(values["pred_flow"], st.prediction.flow[i], rtol=1e-6)
+    assert values["pred_instance"] == st.prediction.instance[i]
     for term, view in st.losses.items():
         np.testing.assert_equal(values[f"loss/{term}"], view.per_point[i])
     assert f"| cluster | {st.labels.cluster[i]} |" in app.point_panel.content

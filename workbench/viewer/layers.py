@@ -78,7 +78,7 @@ def colour_options(state: FrameState) -> list[str]:
     if state.has_ground_truth:
         out += ["GT instance", "GT dynamic", "confusion"]
     if state.prediction is not None:
-        out.append("predicted label")
+        out += ["predicted label", "predicted instance"]
         if state.epe is not None:
             out.append("EPE")
     out += [LOSS_PREFIX + k for k in state.losses]
@@ -108,6 +108,8 @@ def colours(state: FrameState, by: str) -> np.ndarray:
         return palette.confusion_colours(state.confusion)
     if by == "predicted label" and state.prediction is not None:
         return palette.instance_colours(state.prediction.label)
+    if by == "predicted instance" and state.prediction is not None:
+        return palette.instance_colours(state.prediction.instance)
     if by == "EPE" and state.epe is not None:
         return palette.heat(state.epe, vmax=EPE_VMAX_M)
     if by.startswith(LOSS_PREFIX) and by[len(LOSS_PREFIX) :] in state.losses:

@@ -64,6 +64,7 @@ def point_values(state: FrameState, i: int) -> dict[str, object]:
         out["pred_residual_m"] = float(np.linalg.norm(flow - ego_flow))
         out["pred_label"] = int(state.prediction.label[i])
         out["pred_score"] = float(state.prediction.score[i])
+        out["pred_instance"] = int(state.prediction.instance[i])
         out["seen"] = bool(state.prediction.seen[i])
     if state.has_ground_truth:
         out["gt_valid"] = bool(f0.valid_flow_mask()[i])

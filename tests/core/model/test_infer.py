@@ -69,8 +69,38 @@ def test_refine_rigid_changes_only_moving_instances(sim_scene, tmp_path):
         changed = 0
         for k in a:
             diff = np.linalg.norm(a[k]["flow"][()] - b[k]["flow"][()], axis=1) > 0
-            label = a[k]["label"][()]
-            np.testing.assert_array_equal(label, b[k]["label"][()])
-            assert not diff[label == 0].any()  # background and unseen points keep theirs
+            inst = a[k]["instance"][()]
+            np.testing.assert_array_equal(inst, b[k]["instance"][()])
+            assert not diff[inst == 0].any()  # points in no moving instance keep theirs
             changed += int(diff.sum())
         assert changed > 0
+
+
+def test_written_instances_group_the_mask_heads_foreground(sim_scene, tmp_path):
+    from pathlib import Path
+
+    from semanticflow_core.model.instances import InstanceConfig, instances_of
+    from semanticflow_core.train.checkpoint import load_model
+
+    ckpt = Path(__file__).resolve().parents[3] / "checkpoints" / "tiny.pt"
+    model, cfg, _ = load_model(ckpt)
+    with open_scene(sim_scene) as scene:
+        infer_scene(model, scene, tmp_path / "p.h5", cfg.data.range_m, True, {})
+        pair = next(iter(scene.pairs()))
+        p = predict_pair(model, pair, cfg.data.range_m, True)
+        with h5py.File(tmp_path / "p.h5") as f:
+            g = f[str(pair.frame0.timestamp_ns)]
+            inst, flow, score = g["instance"][()], g["flow"][()], g["instance_score"][()]
+    assert inst.max() >= 1  # the scene's moving cars
+    # Foreground is L_BF's p_fg = 1 - sigmoid(m0) > 0.5 on the points the network saw.
+    p_fg = 1 - torch.sigmoid(p.output.logits[:, 0]).numpy()
+    fg = np.zeros(len(inst), bool)
+    fg[p.seen] = p_fg > 0.5
+    assert not inst[~fg].any() and not inst[pair.frame0.ground_mask].any()
+    np.testing.assert_array_equal(inst, instances_of(pair.frame0.points, flow, fg, pair.dt_s))
+    assert (np.bincount(inst)[1:] >= InstanceConfig().min_points).all()
+    # An instance's score is the mean p_fg of its points.
+    k = inst == 1
+    full = np.zeros(len(inst), np.float32)
+    full[p.seen] = p_fg
+    np.testing.assert_allclose(score[k], full[k].mean(), rtol=1e-5)
