@@ -60,36 +60,62 @@ def balanced_focal_loss(
 def kabsch(src: Tensor, dst: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
     """Weighted rigid fits ``dst ≈ R src + t`` for K weight vectors: weights (K, N) ->
     R (K, 3, 3), t (K, 3), reflection fixed. Slots with no weight get the identity."""
-    wsum = weights.sum(dim=1, keepdim=True)
-    ok = wsum.squeeze(1) > 1e-6
-    w = weights / wsum.clamp(min=1e-6)
-    mu_s = w @ src  # (K, 3)
-    mu_d = w @ dst
-    # Σ_n w_kn (s_n − μ_s)(d_n − μ_d)ᵀ = Σ_n w_kn s_n d_nᵀ − μ_s μ_dᵀ: no K × N × 3 tensor.
     outer = (src[:, :, None] * dst[:, None, :]).reshape(len(src), 9)
-    cov = (w @ outer).reshape(-1, 3, 3) - mu_s[:, :, None] * mu_d[:, None, :]
+    return _fit(weights.sum(dim=1), weights @ src, weights @ dst, weights @ outer)
+
+
+def kabsch_by_label(src: Tensor, dst: Tensor, labels: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """:func:`kabsch` for disjoint binary masks given as labels 1..k (0 = none), by scatter
+    sums: O(N) where the (K, N) weights would be O(K·N) (thousands of small instances
+    early in training)."""
+    on = labels > 0
+    idx = labels[on] - 1
+    s, d = src[on], dst[on]
+    outer = (s[:, :, None] * d[:, None, :]).reshape(len(s), 9)
+
+    def sums(v: Tensor) -> Tensor:
+        return v.new_zeros(k, v.shape[1]).index_add_(0, idx, v)
+
+    count = src.new_zeros(k).index_add_(0, idx, torch.ones_like(idx, dtype=src.dtype))
+    return _fit(count, sums(s), sums(d), sums(outer))
+
+
+def _fit(wsum: Tensor, sum_s: Tensor, sum_d: Tensor, sum_outer: Tensor) -> tuple[Tensor, Tensor]:
+    """R, t from per-fit weight sums (K,), weighted sums of src and dst (K, 3) and of
+    src·dstᵀ (K, 9)."""
+    ok = wsum > 1e-6
+    w = wsum.clamp(min=1e-6)[:, None]
+    mu_s, mu_d = sum_s / w, sum_d / w
+    # Σ_n w_kn (s_n − μ_s)(d_n − μ_d)ᵀ = Σ_n w_kn s_n d_nᵀ / Σ w − μ_s μ_dᵀ: no K × N × 3 tensor.
+    cov = (sum_outer / w).reshape(-1, 3, 3) - mu_s[:, :, None] * mu_d[:, None, :]
     U, _, Vh = torch.linalg.svd(cov)
     d = torch.sign(torch.linalg.det(Vh.transpose(1, 2) @ U.transpose(1, 2)))
     D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=1))
     R = Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
-    eye = torch.eye(3, device=src.device, dtype=src.dtype).expand_as(R)
+    eye = torch.eye(3, device=R.device, dtype=R.dtype).expand_as(R)
     R = torch.where(ok[:, None, None], R, eye)
     t = torch.where(ok[:, None], mu_d - torch.einsum("kij,kj->ki", R, mu_s), torch.zeros_like(mu_d))
     return R, t
 
 
-def rigid_loss(pc0: Tensor, flow: Tensor, labels: Tensor, num_classes: int) -> LossTerm:
-    """L_Rigid of the module docstring. ``labels``: (N,) predicted slot (argmax of M),
-    ``num_classes``: C, the mask slots including the background."""
+def rigid_loss(
+    pc0: Tensor, flow: Tensor, labels: Tensor, num_classes: int, num_masks: int | None = None
+) -> LossTerm:
+    """L_Rigid of the module docstring. ``labels``: (N,) predicted slot (argmax of M) or
+    instance, 0 = background; ``num_classes``: C, the mask slots including the
+    background, which sets the denominator N·(C − 1); ``num_masks`` (default C − 1): the
+    label ids 1..num_masks fitted."""
     n = len(pc0)
     target = pc0 + flow
-    slots = torch.arange(1, num_classes, device=pc0.device)
-    masks = labels[None, :] == slots[:, None]  # (C−1, N) binary
-    big = masks.sum(dim=1) >= 3  # a slot with fewer than 3 points is skipped
-    masks = masks & big[:, None]
+    k = num_classes - 1 if num_masks is None else num_masks
+    labels = torch.where(labels <= k, labels, torch.zeros_like(labels))
+    size = torch.bincount(labels, minlength=k + 1)
+    big = size >= 3  # a slot with fewer than 3 points is skipped
+    big[0] = False
+    labels = torch.where(big[labels], labels, torch.zeros_like(labels))
     with torch.no_grad():
-        R, t = kabsch(pc0, target.detach(), masks.to(pc0.dtype))
-    fitted = masks.any(dim=0)
+        R, t = kabsch_by_label(pc0, target.detach(), labels, k)
+    fitted = labels > 0
     i = fitted.nonzero(as_tuple=True)[0]
     slot = labels[i] - 1
     moved = torch.einsum("nij,nj->ni", R[slot], pc0[i]) + t[slot]

@@ -14,6 +14,7 @@ import torch
 from torch import Tensor
 
 from ..config import Config, param
+from ..grouping import group_instances
 from ..trace import Trace
 from .common import LossTerm
 from .neighbourhoods import SmcGraph, smc_graph, smc_neighbourhoods
@@ -39,6 +40,23 @@ class LossConfig(Config):
     cluster: float = param(1.0, "weight of the cluster flow loss", lo=0.0, hi=100.0)
     bf: float = param(1.0, "weight of L_BF", lo=0.0, hi=100.0)
     rigid: float = param(1.0, "weight of L_Rigid", lo=0.0, hi=100.0)
+    rigid_on_instances: bool = param(
+        False,
+        "L_Rigid fits the predicted instances (the mask head's foreground p_fg > 0.5 grouped "
+        "by distance and flow, as inference decodes them) instead of the argmax slots, "
+        "which put static walls and moving cars into one rigid body; off by default: no "
+        "measured gain on test seeds at 1000 steps (docs/model.md)",
+    )
+    rigid_link_m: float = param(
+        2.0, "L_Rigid instances: link distance (m)", lo=0.01, hi=20.0, lo_open=True
+    )
+    rigid_max_flow_diff_m: float = param(
+        0.3,
+        "L_Rigid instances: linked points' flows differ by less (m per frame)",
+        lo=0.0,
+        hi=10.0,
+        lo_open=True,
+    )
     smc: float = param(0.1, "weight of L_SMC", lo=0.0, hi=100.0)
     dom: float = param(0.1, "weight of L_DOM", lo=0.0, hi=100.0)
     truncate_m: float = param(
@@ -140,8 +158,7 @@ def loss_terms(
             logits, x.foreground, cfg.focal_alpha, cfg.focal_gamma, cfg.focal_beta
         )
     if cfg.rigid:
-        labels = logits.detach().argmax(dim=1)
-        out["rigid"] = rigid_loss(x.pc0, flow, labels, logits.shape[1])
+        out["rigid"] = _rigid(x, flow, logits, cfg)
     if cfg.smc:
         graph = x.smc or smc_graph_for(x.pc0.detach().cpu().numpy(), cfg)
         out["smc"] = smoothness_loss(logits, graph)
@@ -150,6 +167,25 @@ def loss_terms(
             x.pc0, logits, x.foreground, cfg.dom_delta_m, cfg.dom_points, generator
         )
     return out
+
+
+def _rigid(x: LossInputs, flow: Tensor, logits: Tensor, cfg: LossConfig) -> LossTerm:
+    """L_Rigid over the argmax slots, or over the predicted instances (a fixed, binary
+    partition per step: no gradient flows through the grouping)."""
+    c = logits.shape[1]
+    if not cfg.rigid_on_instances:
+        return rigid_loss(x.pc0, flow, logits.detach().argmax(dim=1), c)
+    fg = (torch.sigmoid(logits.detach()[:, 0]) < 0.5).cpu().numpy()
+    inst = group_instances(
+        x.pc0.detach().cpu().numpy(),
+        flow.detach().cpu().numpy(),
+        fg,
+        cfg.rigid_link_m,
+        cfg.rigid_max_flow_diff_m,
+        3,  # the paper's: a mask under 3 points is skipped
+    )
+    labels = torch.as_tensor(inst, dtype=torch.long, device=flow.device)
+    return rigid_loss(x.pc0, flow, labels, c, num_masks=int(inst.max()))
 
 
 def smc_graph_for(points, cfg: LossConfig) -> SmcGraph:

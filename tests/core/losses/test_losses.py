@@ -144,6 +144,46 @@ def test_rigid_loss_background_and_small_slots_never_count():
     assert term.value.item() > 0
 
 
+def test_rigid_on_instances_keeps_a_static_wall_out_of_a_moving_cars_body():
+    """The argmax puts a wall and a car in one slot (as the trained network does); over the
+    predicted instances the wall is background (sigmoid(m0) >= 0.5) and the car, moving
+    rigidly, costs nothing."""
+    from semanticflow_core.losses import PRESETS, LossInputs, loss_terms
+
+    rng = np.random.default_rng(3)
+    car = rng.uniform(0, 1, (80, 3)) * [4.0, 2.0, 1.5]  # 4 x 2 x 1.5 m at the origin
+    wall = np.c_[rng.uniform(-5, 10, 120), np.full(120, 4.0), rng.uniform(0, 3, 120)]
+    pc0 = torch.from_numpy(np.concatenate([car, wall]).astype(np.float32))
+    flow = torch.zeros(200, 3)
+    flow[:80] = T([1.0, 0.0, 0.0])  # 10 m/s, rigid
+    logits = torch.zeros(200, 3)
+    logits[:, 1] = 4.0  # slot 1 wins the argmax everywhere
+    logits[:80, 0], logits[80:, 0] = -2.0, 2.0  # p_fg: car 0.88, wall 0.12
+    x = LossInputs(pc0, pc0 + flow, torch.zeros_like(pc0), flow[:, 0] > 0, flow[:, 0] > 0,
+                   (flow[:, 0] > 0).long())  # fmt: skip
+    on = dataclasses.replace(PRESETS["full"], rigid_on_instances=True)
+    inst = loss_terms(x, flow, logits, on)["rigid"]
+    argmax = loss_terms(x, flow, logits, PRESETS["full"])["rigid"]  # the default: slots
+    assert inst.value.item() == pytest.approx(0.0, abs=1e-5)
+    assert inst.counted.tolist() == [True] * 80 + [False] * 120
+    assert argmax.value.item() > 0.1 and argmax.counted.all()
+
+
+def test_kabsch_by_label_is_kabsch_over_binary_masks():
+    from semanticflow_core.losses.semantic import kabsch_by_label
+
+    rng = np.random.default_rng(4)
+    src = torch.from_numpy(rng.normal(size=(90, 3)))
+    dst = (
+        src @ torch.from_numpy(rot_zyx(0.4, 0.1, 0.0)).T
+        + torch.from_numpy(rng.normal(size=(90, 3))) * 0.1
+    )
+    labels = torch.from_numpy(rng.integers(0, 4, 90))
+    masks = (labels[None] == torch.arange(1, 4)[:, None]).double()
+    for a, b in zip(kabsch_by_label(src, dst, labels, 3), kabsch(src, dst, masks), strict=True):
+        torch.testing.assert_close(a, b)
+
+
 def test_kabsch_fixes_reflections():
     rng = np.random.default_rng(2)
     flat = torch.from_numpy(np.c_[rng.normal(size=(50, 2)), np.zeros(50)].astype(np.float32))
@@ -245,17 +285,24 @@ def test_each_term_alone_gives_gradient_where_it_should():
     logits = torch.zeros(n, 4)
     logits[:30, 1] = 3.0  # two predicted objects, the rest background
     logits[30:60, 2] = 3.0
+    logits[:, 0] = torch.where(dyn, -3.0, 3.0)
     logits = (logits + torch.from_numpy(rng.normal(size=(n, 4)).astype(np.float32))).detach()
     logits.requires_grad_(True)
     g = torch.Generator().manual_seed(0)
-    cfg = dataclasses.replace(PRESETS["full"], dom_delta_m=1.0)
+    cfg = dataclasses.replace(PRESETS["full"], dom_delta_m=1.0, rigid_on_instances=True)
+    # L_Rigid's masks: the foreground (sigmoid(m0) < 0.5) grouped as inference groups it.
+    from semanticflow_core.grouping import group_instances
+
+    fg = (torch.sigmoid(logits[:, 0]) < 0.5).numpy()
+    inst = group_instances(pc0.numpy(), flow.detach().numpy(), fg, 2.0, 0.3, 3)
+    assert 0 < (inst > 0).sum() < n
     expect = {  # term: (points whose flow gets a gradient, points whose logits do)
         "chamfer": ("all", None),
         "dynamic_chamfer": (dyn, None),
         "static": (~dyn, None),
         "cluster": (dyn, None),
         "bf": (None, "all"),
-        "rigid": (logits.argmax(dim=1) > 0, None),
+        "rigid": (torch.from_numpy(inst > 0), None),
         "smc": (None, "all"),
         "dom": (None, cluster > 0),
     }
