@@ -182,24 +182,11 @@ def plot(args: argparse.Namespace) -> int:
                     label = _labels(f[str(ts)], args.pred, ts) if args.instances else None
             except OSError as e:
                 raise InputError(args.pred, f"not a readable predictions file ({e})") from None
+            title = f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}"
             if args.instances:
-                instances_png(
-                    pair,
-                    label,
-                    instance,
-                    args.out,
-                    extent_m=args.extent,
-                    title=f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}",
-                )
-                print(f"wrote {args.out}")
-                return 0
-            error_png(
-                pair,
-                flow,
-                args.out,
-                extent_m=args.extent,
-                title=f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}",
-            )
+                instances_png(pair, label, instance, args.out, extent_m=args.extent, title=title)
+            else:
+                error_png(pair, flow, args.out, extent_m=args.extent, title=title)
             print(f"wrote {args.out}")
             return 0
         topdown_png(
