@@ -66,7 +66,7 @@ def test_validation_frame_shows_the_model_of_that_step(runs):
     )  # fmt: skip
     # After 2 steps the flow barely leaves F_ego, so few arrows pass the 5 cm cut; the
     # mask slots and the validation loss pin the logged model to step 2's weights.
-    slots = rec.one(E.INSTANCES_PRED, step=2).array("Points3D:class_ids")
+    slots = rec.one(E.INSTANCES_SLOTS, step=2).array("Points3D:class_ids")
     np.testing.assert_array_equal(slots, pred.label[pred.label > 0])
     assert len(slots) > 0
     with open_scene(runs / "scene.h5") as scene:

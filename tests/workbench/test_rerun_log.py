@@ -58,7 +58,8 @@ def test_entity_tree_of_the_design_exists(logged):
         "world/ego/lidar/ground", "world/ego/coarse/dynamic", "world/ego/coarse/clusters_raw",
         "world/ego/coarse/clusters", "world/ego/model/gru/flow", "world/ego/model/gru/labels",
         "world/ego/flow/pred", "world/ego/flow/gt", "world/ego/flow/epe",
-        "world/ego/instances/pred", "world/ego/instances/gt", "docs/frame",
+        "world/ego/instances/pred", "world/ego/instances/gt", "world/ego/instances/slots",
+        "docs/frame",
         *(f"world/ego/loss/{t}" for t in terms), *(f"metrics/loss/{t}" for t in terms),
         *(f"metrics/flow/{k}" for k in ("bs", "fs", "fd", "three_way")),
         *(f"metrics/seg/{k}" for k in ("ap", "pq", "f1", "precision", "recall", "miou", "ri")),
@@ -121,8 +122,12 @@ def test_predicted_flow_equals_the_models_output(logged):
         # The last GRU iteration is the final flow.
         last = rec.at(E.GRU_FLOW, frame=i)[-1].array("Arrows3D:vectors")
         np.testing.assert_allclose(last, v[sel], atol=1e-5)
-        labels = rec.one(E.INSTANCES_PRED, frame=i).array("Points3D:class_ids")
+        labels = rec.one(E.INSTANCES_SLOTS, frame=i).array("Points3D:class_ids")
         np.testing.assert_array_equal(labels, pred.label[pred.label > 0])
+        # instances/pred holds what bench scores: the grouped foreground.
+        if pred.instance.any():
+            inst = rec.one(E.INSTANCES_PRED, frame=i).array("Points3D:class_ids")
+            np.testing.assert_array_equal(inst, pred.instance[pred.instance > 0])
 
 
 def test_coarse_layers_and_annotation_contexts(logged):

@@ -209,10 +209,16 @@ class FrameLogger:
 
     def log_instances(self, state: FrameState) -> None:
         pred = state.prediction
+        pts, r = state.pair.frame0.points, 2.5 * self.cfg.point_radius_px
+        m = pred.instance > 0
+        ctx = _instance_context(ids_in(pred.instance), "instance")
+        self._points(
+            E.INSTANCES_PRED, pts[m], class_ids=pred.instance[m], radius=r,
+            score=pred.instance_score[m], context=ctx,
+        )  # fmt: skip
         m = pred.label > 0
         self._points(
-            E.INSTANCES_PRED, state.pair.frame0.points[m], class_ids=pred.label[m],
-            radius=2.5 * self.cfg.point_radius_px, score=pred.score[m],
+            E.INSTANCES_SLOTS, pts[m], class_ids=pred.label[m], radius=r, score=pred.score[m],
             context=_instance_context(ids_in(pred.label), "slot"),
         )  # fmt: skip
 
