@@ -2,7 +2,7 @@
 ``../shared/data`` (never trained or tuned on).
 
 AV2 (flow labels): the paper's Tables 1 and 2 on the pair — ego motion only, ICP-Flow-style,
-the network raw and rigidly refined; its flow-decoded instances and mask argmax, coarse
+the network raw and rigidly refined; its instances and mask argmax, coarse
 labels and DBSCAN for segmentation — and the targets BS ≤ 0.02 and FD ≤ ½ of ego-only's
 FD. KITTI (poses, no labels): per pair, the
 median over the non-ground points the network sees of |F − F_ego| with F_ego from KITTI's

@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument(
         "--instances",
         action="store_true",
-        help="with --pred: draw the true moving objects, the mask argmax and the moving "
+        help="with --pred: draw the true moving objects, the mask argmax and the predicted "
         "instances instead of the flow error",
     )
     pl.set_defaults(func=commands.plot)

@@ -135,7 +135,7 @@ def add_bench_parser(sub) -> None:
         default=[],
         metavar="NAME=CKPT",
         help="more checkpoints as rows of Tables 1 and 2 under NAME, e.g. "
-        "SemanticFlow_sup=runs/sup/best.pt (raw flow, moving instances from its flow)",
+        "SemanticFlow_sup=runs/sup/best.pt (raw flow and its instances)",
     )
     b.add_argument("--max-pairs", type=int, help="at most this many pairs per scene")
     b.add_argument(

@@ -50,8 +50,8 @@ def add_parsers(sub) -> None:
     i = sub.add_parser(
         "infer",
         help="predict flow, mask labels and moving instances for a scene",
-        description="Writes flow, label (argmax of the masks), instance (the moving "
-        "instances decoded from the flow, docs/model.md) and their scores per frame.",
+        description="Writes flow, label (argmax of the masks), instance (the mask head's "
+        "foreground grouped by distance and flow, docs/model.md) and their scores per frame.",
     )
     i.add_argument("scene", type=Path)
     i.add_argument("--checkpoint", type=Path, required=True)

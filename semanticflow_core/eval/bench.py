@@ -4,7 +4,7 @@ with the run time per frame beside the accuracy.
 Flow methods: ``ego`` (ego motion only), ``nsfp``, ``icpflow``, ``semanticflow`` (needs a
 checkpoint) and ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
 rigid``). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
-``ward``, ``semanticflow`` (the moving instances decoded from its flow,
+``ward``, ``semanticflow`` (the mask head's foreground grouped by distance and flow,
 :mod:`..model.instances`) and ``semanticflow_argmax`` (the paper's l̂ = argmax m). Flow
 is scored by the 3-way EPE and dynamic IoU, segmentation against the moving objects,
 both over the evaluation region (:mod:`.evaluate`). Methods without confidences give

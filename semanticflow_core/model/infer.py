@@ -31,7 +31,7 @@ from ..data.scene import Scene, SceneWriter
 from ..errors import InputError
 from ..geometry import transform_points
 from ..trace import Trace
-from .instances import InstanceConfig, instance_scores, instances_of
+from .instances import instance_scores, instances_of
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
 
@@ -65,7 +65,6 @@ def predict_pair(
     keep_iterations: bool = False,
     ego_motion: np.ndarray | None = None,
     trace: Trace | None = None,
-    instances: InstanceConfig | None = None,
 ) -> Prediction:
     """Run the network on one pair (see the module docstring for unseen points).
 
@@ -114,9 +113,7 @@ def predict_pair(
     flow = flow.astype(np.float32)  # as written: instances are those of the stored flow
     fg_prob = np.zeros(f0.num_points, np.float32)  # unseen points are background
     fg_prob[keep0] = 1.0 - torch.sigmoid(out.logits[:, 0]).cpu().numpy()  # L_BF's p_fg
-    instance = instances_of(
-        f0.points, flow, fg_prob > 0.5, pair.dt_s, instances or InstanceConfig()
-    )
+    instance = instances_of(f0.points, flow, fg_prob > 0.5, pair.dt_s)
     instance_score = instance_scores(instance, fg_prob)
     if trace is not None:
         ts = f0.timestamp_ns

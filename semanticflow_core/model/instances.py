@@ -80,7 +80,7 @@ def instance_scores(instance: np.ndarray, fg_prob: np.ndarray) -> np.ndarray:
     score = (1.0 - fg_prob).astype(np.float32)
     on = instance > 0
     if on.any():
-        ids, inv = np.unique(instance[on], return_inverse=True)
+        inv = np.unique(instance[on], return_inverse=True)[1]
         mean = np.bincount(inv, fg_prob[on]) / np.bincount(inv)
         score[on] = mean[inv]
     return score

@@ -103,7 +103,7 @@ def _ablation(loss: str) -> TrainConfig:
 PRESETS: dict[str, TrainConfig] = {
     # The validated recipe (docs/model.md, make checkpoint-varied): 3500 steps, validated
     # every 250 on the first 3 pairs of each validation scene. The shipped tiny.pt is this
-    # preset at --steps 1000 without validation scenes (make checkpoint).
+    # preset at --steps 2500 on the default scenes (make checkpoint).
     "tiny": TrainConfig(steps=3500, checkpoint_every=250, log_every=1, val_every=250, val_pairs=3),
     "paper": TrainConfig(
         preset="paper",

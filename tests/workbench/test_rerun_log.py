@@ -104,6 +104,7 @@ def test_predicted_flow_equals_the_models_output(logged):
     rec, states, _ = logged
     setup = load_setup(CKPT)
     cfg = LogConfig()
+    instances = 0
     for i, st in zip(FRAMES, states, strict=True):
         pred = predict_pair(
             setup.model, st.pair, setup.crop_m, setup.remove_ground,
@@ -125,9 +126,10 @@ def test_predicted_flow_equals_the_models_output(logged):
         labels = rec.one(E.INSTANCES_SLOTS, frame=i).array("Points3D:class_ids")
         np.testing.assert_array_equal(labels, pred.label[pred.label > 0])
         # instances/pred holds what bench scores: the grouped foreground.
-        if pred.instance.any():
-            inst = rec.one(E.INSTANCES_PRED, frame=i).array("Points3D:class_ids")
-            np.testing.assert_array_equal(inst, pred.instance[pred.instance > 0])
+        inst = rec.one(E.INSTANCES_PRED, frame=i).array("Points3D:class_ids")
+        np.testing.assert_array_equal(inst, pred.instance[pred.instance > 0])
+        instances += len(inst)
+    assert instances > 0  # the frames' moving cars
 
 
 def test_coarse_layers_and_annotation_contexts(logged):
