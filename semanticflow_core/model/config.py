@@ -37,8 +37,24 @@ class ModelConfig(Config):
         "and cannot memorise where its training scenes' objects were (docs/model.md)",
     )
 
+    correlation_radius: int = param(
+        0,
+        "r of the local cost volume between the two frames' pillar maps, in cells of the "
+        "encoder's first stride-2 level (2Δ); 0 = off, the paper's stacked maps alone "
+        "(model/correlation.py, docs/model.md)",
+        lo=0,
+        hi=8,
+    )
+    correlation_dim: int = param(
+        16, "channels of the features the cost volume correlates", lo=1, hi=256
+    )
+
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.correlation_radius and len(self.encoder_channels) < 2:
+            raise InputError(
+                "ModelConfig.correlation_radius", "needs an encoder with a stride-2 level"
+            )
         if not self.encoder_channels or any(c < 1 for c in self.encoder_channels):
             raise InputError("ModelConfig.encoder_channels", "needs at least one positive width")
 

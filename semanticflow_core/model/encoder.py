@@ -8,7 +8,9 @@ GroupNorm, not BatchNorm: batches are small (1–4 pairs) and the same model mus
 on one CPU or under DDP. The receptive field is
 :meth:`~semanticflow_core.model.config.ModelConfig.receptive_field_m`
 (12.3 m, 41 cells, for three levels of 0.3 m cells: ``tiny`` and ``paper`` alike;
-``paper`` is wider, not deeper).
+``paper`` is wider, not deeper). With ``extra_ch`` > 0 (the cost volume of
+:mod:`.correlation`), extra features are concatenated at the first stride-2 level,
+between its two convolutions.
 """
 
 from __future__ import annotations
@@ -29,13 +31,15 @@ def _block(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
 
 
 class BEVEncoder(nn.Module):
-    def __init__(self, in_ch: int, channels: tuple[int, ...]):
+    def __init__(self, in_ch: int, channels: tuple[int, ...], extra_ch: int = 0):
         super().__init__()
+        if extra_ch and len(channels) < 2:
+            raise ValueError("extra features need a stride-2 level")
         self.stem = nn.Sequential(_block(in_ch, channels[0]), _block(channels[0], channels[0]))
         self.down = nn.ModuleList(
             nn.Sequential(
                 _block(channels[i], channels[i + 1], stride=2),
-                _block(channels[i + 1], channels[i + 1]),
+                _block(channels[i + 1] + (extra_ch if i == 0 else 0), channels[i + 1]),
             )
             for i in range(len(channels) - 1)
         )
@@ -45,10 +49,14 @@ class BEVEncoder(nn.Module):
         )
         self.out_channels = channels[0]
 
-    def forward(self, x: Tensor) -> Tensor:
+    def forward(self, x: Tensor, extra: Tensor | None = None) -> Tensor:
         skips = [self.stem(x)]
-        for down in self.down:
-            skips.append(down(skips[-1]))
+        for i, down in enumerate(self.down):
+            if i == 0 and extra is not None:
+                y = down[0](skips[-1])
+                skips.append(down[1](torch.cat([y, extra], dim=1)))
+            else:
+                skips.append(down(skips[-1]))
         y = skips.pop()
         for up in self.up:
             skip = skips.pop()

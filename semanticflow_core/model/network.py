@@ -6,7 +6,9 @@
    centre (and, with ``absolute_xy``, its x, y): f⁰ (N, D). All inputs are scaled to
    order one.
 3. f⁰ is averaged into 0.3 m BEV pillars, per frame; the two maps are stacked and run
-   through the shared encoder (:mod:`.encoder`).
+   through the shared encoder (:mod:`.encoder`). With ``correlation_radius`` > 0, a
+   local cost volume between the two maps (:mod:`.correlation`) joins the encoder at
+   its first stride-2 level.
 4. GRU iterations (eq. 4) over the 3D voxels v = ⌊p / Δ⌋ (eq. 2) of frame t: a voxel's
    state h_v starts as the encoder's feature at its pillar; each iteration GRU_v updates
    h_v from the mean of its points' features, then GRU_p updates each point's feature from
@@ -23,6 +25,7 @@ import torch
 from torch import Tensor, nn
 
 from .config import ModelConfig
+from .correlation import LocalCorrelation
 from .encoder import BEVEncoder
 from .voxel import pillar_index, scatter_mean, voxel_ids
 
@@ -83,7 +86,17 @@ class SemanticFlowNet(nn.Module):
         self.cfg = cfg
         d, h = cfg.point_dim, cfg.hidden_dim
         self.point_mlp = nn.Sequential(_mlp(5 if cfg.absolute_xy else 3, d, d), nn.ReLU(True))
-        self.encoder = BEVEncoder(2 * d, tuple(cfg.encoder_channels))
+        widths = tuple(cfg.encoder_channels)
+        self.correlation = None
+        extra = 0
+        if cfg.correlation_radius:
+            self.correlation = LocalCorrelation(d, cfg.correlation_dim, cfg.correlation_radius, 2)
+            extra = widths[1]
+            # (2r+1)² costs squeezed to the level's width before they meet its features
+            self.correlation_in = nn.Sequential(
+                nn.Conv2d(self.correlation.out_channels, extra, 1), nn.ReLU(inplace=True)
+            )
+        self.encoder = BEVEncoder(2 * d, widths, extra)
         self.to_voxel_state = nn.Linear(self.encoder.out_channels, h)
         self.to_point_state = nn.Linear(d, h)
         self.gru_v = nn.GRUCell(h, h)
@@ -117,7 +130,10 @@ class SemanticFlowNet(nn.Module):
             [scatter_mean(f0, cell0, b * g * g), scatter_mean(f1, cell1, b * g * g)], dim=1
         )
         bev = bev.view(b, g, g, 2 * d).permute(0, 3, 1, 2)
-        ctx = self.encoder(bev).permute(0, 2, 3, 1).reshape(b * g * g, -1)
+        extra = None
+        if self.correlation is not None:
+            extra = self.correlation_in(self.correlation(bev[:, :d], bev[:, d:]))
+        ctx = self.encoder(bev, extra).permute(0, 2, 3, 1).reshape(b * g * g, -1)
 
         vox, n_vox = voxel_ids(pc0, x.batch0, cfg.voxel_m)
         first = torch.full((n_vox,), len(pc0), dtype=torch.long, device=pc0.device)

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -6,6 +8,9 @@ from semanticflow_core.errors import InputError
 from semanticflow_core.model import MODEL_PRESETS, ModelBatch, ModelConfig, SemanticFlowNet
 
 CFG = MODEL_PRESETS["tiny"]
+# the same network with the local cost volume (model/correlation.py)
+CFG_CORR = dataclasses.replace(CFG, correlation_radius=2, correlation_dim=8)
+BOTH = pytest.mark.parametrize("cfg", [CFG, CFG_CORR], ids=["stacked", "correlation"])
 
 
 def _batch(sizes, seed=0, shift=(0.0, 0.0, 0.0)):
@@ -18,21 +23,23 @@ def _batch(sizes, seed=0, shift=(0.0, 0.0, 0.0)):
     return ModelBatch(torch.cat(pcs0), idx(pcs0), torch.cat(pcs1), idx(pcs1), ego)
 
 
-def test_full_resolution_and_starting_at_ego_motion():
+@BOTH
+def test_full_resolution_and_starting_at_ego_motion(cfg):
     torch.manual_seed(0)
-    net = SemanticFlowNet(CFG)
+    net = SemanticFlowNet(cfg)
     x = _batch([700, 300], shift=(1.0, -0.5, 0.0))
     out = net(x, keep_iterations=True)
-    assert out.flow.shape == (1000, 3) and out.logits.shape == (1000, CFG.num_classes)
+    assert out.flow.shape == (1000, 3) and out.logits.shape == (1000, cfg.num_classes)
     # The flow head starts at zero, so an untrained net predicts F = F_ego exactly.
     assert torch.allclose(out.flow, x.ego_flow(), atol=1e-6)
     assert torch.allclose(x.ego_flow(), torch.tensor([1.0, -0.5, 0.0]).expand(1000, 3))
-    assert len(out.iterations) == CFG.iterations
+    assert len(out.iterations) == cfg.iterations
 
 
-def test_pairs_in_a_batch_do_not_see_each_other():
+@BOTH
+def test_pairs_in_a_batch_do_not_see_each_other(cfg):
     torch.manual_seed(1)
-    net = SemanticFlowNet(CFG).eval()
+    net = SemanticFlowNet(cfg).eval()
     for p in net.flow_head.parameters():
         torch.nn.init.normal_(p, std=0.1)
     both = _batch([500, 400], seed=3)
@@ -46,9 +53,10 @@ def test_pairs_in_a_batch_do_not_see_each_other():
     assert torch.allclose(a.logits, b.logits[:500], atol=5e-5)
 
 
-def test_point_order_does_not_matter():
+@BOTH
+def test_point_order_does_not_matter(cfg):
     torch.manual_seed(2)
-    net = SemanticFlowNet(CFG).eval()
+    net = SemanticFlowNet(cfg).eval()
     for p in net.flow_head.parameters():
         torch.nn.init.normal_(p, std=0.1)
     x = _batch([600], seed=4)
@@ -59,8 +67,9 @@ def test_point_order_does_not_matter():
     assert torch.allclose(a.flow[perm], b.flow, atol=1e-5)
 
 
-def test_every_parameter_gets_a_gradient():
-    net = SemanticFlowNet(CFG)
+@BOTH
+def test_every_parameter_gets_a_gradient(cfg):
+    net = SemanticFlowNet(cfg)
     out = net(_batch([400]))
     ((out.flow - 1.0).square().sum() + out.logits.square().sum()).backward()
     missing = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum()]
