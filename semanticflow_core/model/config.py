@@ -46,15 +46,7 @@ class ModelConfig(Config):
         hi=8,
     )
     correlation_dim: int = param(
-        16, "channels of the features the cost volume and the lookups correlate", lo=1, hi=256
-    )
-    lookup_radius: int = param(
-        0,
-        "l of the per-point lookups before each GRU_p update: costs against frame t+1 in a "
-        "(2l+1)² window of Δ cells around where the current flow puts the point; 0 = off, "
-        "the paper's iterations (model/lookup.py, docs/model.md)",
-        lo=0,
-        hi=8,
+        16, "channels of the features the cost volume correlates", lo=1, hi=256
     )
 
     def __post_init__(self) -> None:

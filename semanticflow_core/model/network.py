@@ -12,9 +12,7 @@
 4. GRU iterations (eq. 4) over the 3D voxels v = ⌊p / Δ⌋ (eq. 2) of frame t: a voxel's
    state h_v starts as the encoder's feature at its pillar; each iteration GRU_v updates
    h_v from the mean of its points' features, then GRU_p updates each point's feature from
-   its voxel's new state (with ``lookup_radius`` > 0, also from the costs of matching
-   frame t+1 where its current flow puts it: :mod:`.lookup`). Every iteration's point
-   features are kept (``iterations``).
+   its voxel's new state. Every iteration's point features are kept (``iterations``).
 5. A shared MLP over [f⁰; fᴷ] feeds two linear heads: ΔF (3) and mask logits M (C). The
    output flow is F = F_ego + ΔF. Every input point gets a flow and a label.
 """
@@ -29,7 +27,6 @@ from torch import Tensor, nn
 from .config import ModelConfig
 from .correlation import LocalCorrelation
 from .encoder import BEVEncoder
-from .lookup import FlowLookup
 from .voxel import pillar_index, scatter_mean, voxel_ids
 
 
@@ -103,12 +100,7 @@ class SemanticFlowNet(nn.Module):
         self.to_voxel_state = nn.Linear(self.encoder.out_channels, h)
         self.to_point_state = nn.Linear(d, h)
         self.gru_v = nn.GRUCell(h, h)
-        self.lookup = None
-        costs = 0
-        if cfg.lookup_radius:
-            self.lookup = FlowLookup(d, cfg.correlation_dim, cfg.lookup_radius)
-            costs = self.lookup.out_channels
-        self.gru_p = nn.GRUCell(h + costs, h)
+        self.gru_p = nn.GRUCell(h, h)
         self.shared = nn.Sequential(_mlp(d + h, h, h), nn.ReLU(inplace=True))
         self.flow_head = nn.Linear(h, 3)
         self.mask_head = nn.Linear(h, cfg.num_classes)
@@ -142,8 +134,6 @@ class SemanticFlowNet(nn.Module):
         if self.correlation is not None:
             extra = self.correlation_in(self.correlation(bev[:, :d], bev[:, d:]))
         ctx = self.encoder(bev, extra).permute(0, 2, 3, 1).reshape(b * g * g, -1)
-        if self.lookup is not None:
-            look0, look1 = self.lookup.features(bev[:, :d], bev[:, d:])
 
         vox, n_vox = voxel_ids(pc0, x.batch0, cfg.voxel_m)
         first = torch.full((n_vox,), len(pc0), dtype=torch.long, device=pc0.device)
@@ -151,17 +141,9 @@ class SemanticFlowNet(nn.Module):
         h_v = self.to_voxel_state(ctx[cell0[first]])  # each voxel reads its pillar's context
         f_p = self.to_point_state(f0)
         kept = []
-        for k in range(cfg.iterations):
+        for _ in range(cfg.iterations):
             h_v = self.gru_v(scatter_mean(f_p, vox, n_vox), h_v)
-            inp = h_v[vox]
-            if self.lookup is not None:
-                # look where the current estimate puts each point (F_ego at the start)
-                where = pc0[:, :2]
-                if k:
-                    where = where + self._heads(f0, f_p)[0][:, :2].detach()
-                costs = self.lookup(look0, look1, cell0, where, x.batch0, cfg.voxel_m, cfg.range_m)
-                inp = torch.cat([inp, costs], dim=1)
-            f_p = self.gru_p(inp, f_p)
+            f_p = self.gru_p(h_v[vox], f_p)
             if keep_iterations:
                 kept.append(f_p)
         residual, logits = self._heads(f0, f_p)

@@ -7,7 +7,6 @@ from torch import nn
 from semanticflow_core.errors import InputError
 from semanticflow_core.model import ModelConfig
 from semanticflow_core.model.correlation import LocalCorrelation
-from semanticflow_core.model.lookup import FlowLookup
 
 
 def _identity_correlation(channels: int, radius: int) -> LocalCorrelation:
@@ -50,70 +49,23 @@ def test_correlation_needs_a_stride_two_level():
         ModelConfig(encoder_channels=(16,), correlation_radius=2)
 
 
-def _identity_lookup(channels: int, radius: int) -> FlowLookup:
-    look = FlowLookup(channels, channels, radius)
-    look.psi = nn.Identity()
-    return look
-
-
-def test_lookup_finds_frame_t1_where_the_flow_points():
-    # 0.5 m cells on a 16-cell grid of ±4 m. Frame t+1 has a feature (1, 0) only in the
-    # cell of x ∈ [1.0, 1.5), y ∈ [-0.5, 0): row 7, column 10. The point of t sits in
-    # cell (row 8, column 8) whose own feature is (2, 0).
-    g, voxel, rng = 16, 0.5, 4.0
-    f0, f1 = torch.zeros(1, 2, g, g), torch.zeros(1, 2, g, g)
-    f0[0, 0, 8, 8] = 2.0
-    f1[0, 0, 7, 10] = 1.0
-    cell0 = torch.tensor([8 * g + 8])
-    look = _identity_lookup(2, radius=1)
-    batch = torch.zeros(1, dtype=torch.long)
-    # looking exactly at that cell's centre: the peak at the window's centre,
-    # <(2, 0), (1, 0)> / sqrt(2)
-    at = look(f0, f1, cell0, torch.tensor([[1.25, -0.25]]), batch, voxel, rng)
-    assert at.shape == (1, 9)
-    assert at[0, 4].item() == pytest.approx(2 / 2**0.5)
-    assert at[0].abs().sum().item() == pytest.approx(2 / 2**0.5)
-    # one cell short along x (the flow under-estimated): the peak moves to δ = (+1, 0)
-    short = look(f0, f1, cell0, torch.tensor([[0.75, -0.25]]), batch, voxel, rng)
-    assert int(short[0].argmax()) == 5  # row-major (δy, δx) = (0, +1)
-    # half a cell short: bilinear, half of the cost at the centre and half at δ = (+1, 0)
-    half = look(f0, f1, cell0, torch.tensor([[1.0, -0.25]]), batch, voxel, rng)
-    assert half[0, 4].item() == pytest.approx(1 / 2**0.5, abs=1e-6)
-    assert half[0, 5].item() == pytest.approx(1 / 2**0.5, abs=1e-6)
-
-
-def test_lookup_keeps_pairs_apart():
-    # the same point in two pairs of a batch, only pair 1 has the feature at t+1
-    g = 16
-    f0, f1 = torch.zeros(2, 2, g, g), torch.zeros(2, 2, g, g)
-    f0[:, 0, 8, 8] = 1.0
-    f1[1, 0, 8, 8] = 1.0
-    look = _identity_lookup(2, radius=1)
-    cell0 = torch.tensor([8 * g + 8, g * g + 8 * g + 8, g * g + 8 * g + 8])
-    where = torch.tensor([[0.25, 0.25]] * 3)
-    out = look(f0, f1, cell0, where, torch.tensor([0, 1, 1]), 0.5, 4.0)
-    assert out[0].abs().max().item() == 0.0
-    assert out[1, 4].item() == pytest.approx(2**-0.5) and torch.equal(out[1], out[2])
-
-
 def test_checkpoints_from_before_these_options_load_as_the_stacked_network(tmp_path):
-    # A config written before correlation_radius/lookup_radius existed (checkpoints
+    # A config written before correlation_radius existed (checkpoints
     # shipped until then) must build the same network it was trained as.
     from semanticflow_core.model import MODEL_PRESETS, SemanticFlowNet
     from semanticflow_core.train.checkpoint import load_model, save_checkpoint
     from semanticflow_core.train.config import TrainConfig
 
-    stacked = dataclasses.replace(MODEL_PRESETS["tiny"], correlation_radius=0, lookup_radius=0)
+    stacked = dataclasses.replace(MODEL_PRESETS["tiny"], correlation_radius=0)
     cfg = TrainConfig(model=stacked)
     net = SemanticFlowNet(cfg.model)
     path = tmp_path / "old.pt"
     save_checkpoint(path, cfg, 0, net, None)
     state = torch.load(path, weights_only=False)
-    for key in ("correlation_radius", "correlation_dim", "lookup_radius"):
+    for key in ("correlation_radius", "correlation_dim"):
         del state["config"]["model"][key]
     torch.save(state, path)
     model, loaded, _ = load_model(path)
-    assert loaded.model.correlation_radius == 0 and loaded.model.lookup_radius == 0
-    assert model.correlation is None and model.lookup is None
+    assert loaded.model.correlation_radius == 0 and model.correlation is None
     old, new = net.state_dict(), model.state_dict()
     assert old.keys() == new.keys() and all(torch.equal(old[k], new[k]) for k in old)

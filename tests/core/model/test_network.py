@@ -8,9 +8,9 @@ from semanticflow_core.errors import InputError
 from semanticflow_core.model import MODEL_PRESETS, ModelBatch, ModelConfig, SemanticFlowNet
 
 CFG = MODEL_PRESETS["tiny"]
-# the same network with the cost volume and the lookups (model/correlation.py, lookup.py)
-CFG_CORR = dataclasses.replace(CFG, correlation_radius=2, correlation_dim=8, lookup_radius=1)
-BOTH = pytest.mark.parametrize("cfg", [CFG, CFG_CORR], ids=["stacked", "correlation_and_lookup"])
+# the same network with the local cost volume (model/correlation.py)
+CFG_CORR = dataclasses.replace(CFG, correlation_radius=2, correlation_dim=8)
+BOTH = pytest.mark.parametrize("cfg", [CFG, CFG_CORR], ids=["stacked", "correlation"])
 
 
 def _batch(sizes, seed=0, shift=(0.0, 0.0, 0.0)):
