@@ -52,8 +52,8 @@ sample-logs: $(STAMP)
 
 # Retrains the shipped checkpoints/tiny.pt: 48 simulated scenes of 8 frames with the
 # default street and sensor (training seeds, family 11000), pseudo-labelled, then 2500
-# self-supervised steps of the tiny network validated every 250 on 3 scenes of family
-# 12000, the best validation checkpoint exported (about 35 minutes on 2 CPU cores, after
+# self-supervised steps of the tiny network (with its cost volume) validated every 250 on 3 scenes of family
+# 12000, the best validation checkpoint exported (about 45 minutes on 2 CPU cores, after
 # about 6 minutes of pseudo-labels). Interrupted? Run it again: simulation, labels and
 # training resume.
 TRAIN_DATA := runs/learning/train_11000_48x8
@@ -62,10 +62,10 @@ checkpoint: $(STAMP)
 	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 48 --frames 8 --seed 11000
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
 	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_*.h5
-	if [ -f runs/tiny_2500/last.pt ]; then R=--resume; fi; \
+	if [ -f runs/tiny_shipped/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --val $(VAL_DATA) --preset tiny \
-	  --steps 2500 --out runs/tiny_2500 $$R
-	$(BIN)/semanticflow export-checkpoint runs/tiny_2500/best.pt checkpoints/tiny.pt
+	  --steps 2500 --out runs/tiny_shipped $$R
+	$(BIN)/semanticflow export-checkpoint runs/tiny_shipped/best.pt checkpoints/tiny.pt
 
 # The recipe of the shipped-model issue (docs/model.md, "The recipe"), into
 # checkpoints/tiny_varied.pt: 80 varied scenes of 6 frames (family 11000; sensors
@@ -73,7 +73,9 @@ checkpoint: $(STAMP)
 # 3500 self-supervised steps validated every 250 on 4 varied scenes of family 12000, the
 # best validation checkpoint exported (67 minutes of training on 2 CPU cores). It is
 # better on simulated validation scenes and worse on the real AV2 and KITTI data than
-# tiny.pt, so it is not the shipped model (checkpoints/README.md).
+# tiny.pt, so it is not the shipped model (checkpoints/README.md). Its config is the one
+# stored in tiny_varied.pt (the stacked network, from before the tiny preset gained the
+# cost volume), so this still reproduces that network.
 VDATA := runs/v2
 VTRAIN := $(VDATA)/train_11000_80x6v
 VVAL := $(VDATA)/val_12000_4x6v
@@ -83,8 +85,8 @@ checkpoint-varied: $(STAMP)
 	for f in $(VTRAIN)/scene_???.h5; do \
 	  [ -f $${f%.h5}.labels.h5 ] || $(BIN)/semanticflow label $$f || exit 1; done
 	if [ -f $(VDATA)/tiny/last.pt ]; then R=--resume; fi; \
-	  $(BIN)/semanticflow train --data $(VTRAIN) --val $(VVAL) --preset tiny \
-	  --out $(VDATA)/tiny $$R
+	  $(BIN)/semanticflow train --data $(VTRAIN) --val $(VVAL) \
+	  --config checkpoints/tiny_varied.json --out $(VDATA)/tiny $$R
 	$(BIN)/semanticflow export-checkpoint $(VDATA)/tiny/best.pt checkpoints/tiny_varied.pt
 
 clean:

@@ -83,7 +83,8 @@ class ModelConfig(Config):
 
 
 MODEL_PRESETS: dict[str, ModelConfig] = {
-    # Trains on a 2-core CPU in minutes: a 32 m grid, small widths, 16 mask slots.
+    # Trains on a 2-core CPU in minutes: a 32 m grid, small widths, 16 mask slots, and
+    # the cost volume (r = 4 cells of 0.6 m), which the shipped tiny.pt was selected with.
     "tiny": ModelConfig(
         range_m=32.0,
         point_dim=16,
@@ -91,7 +92,8 @@ MODEL_PRESETS: dict[str, ModelConfig] = {
         hidden_dim=32,
         iterations=4,
         num_classes=16,
+        correlation_radius=4,
     ),
-    # DeFlow-sized, for a GPU.
+    # DeFlow-sized, for a GPU; the paper's stacked maps, no cost volume.
     "paper": ModelConfig(),
 }

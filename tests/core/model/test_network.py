@@ -7,10 +7,10 @@ import torch
 from semanticflow_core.errors import InputError
 from semanticflow_core.model import MODEL_PRESETS, ModelBatch, ModelConfig, SemanticFlowNet
 
-CFG = MODEL_PRESETS["tiny"]
-# the same network with the local cost volume (model/correlation.py)
-CFG_CORR = dataclasses.replace(CFG, correlation_radius=2, correlation_dim=8)
-BOTH = pytest.mark.parametrize("cfg", [CFG, CFG_CORR], ids=["stacked", "correlation"])
+CFG = MODEL_PRESETS["tiny"]  # with the local cost volume (model/correlation.py)
+# the paper's network: the two pillar maps stacked, no cost volume
+CFG_STACKED = dataclasses.replace(CFG, correlation_radius=0)
+BOTH = pytest.mark.parametrize("cfg", [CFG_STACKED, CFG], ids=["stacked", "correlation"])
 
 
 def _batch(sizes, seed=0, shift=(0.0, 0.0, 0.0)):
