@@ -121,7 +121,9 @@ def train(
         if not last.is_file():
             raise InputError(last, "nothing to resume (no last.pt in the run folder)")
         state = load_checkpoint(last, preset=cfg.preset)
-        if state["config_digest"] != cfg.digest():
+        # Compare configs, not digests: a config saved before a field existed reads back
+        # with that field's default, and is the same run.
+        if TrainConfig.from_dict(state["config"], source=str(last)) != cfg:
             raise InputError(cfg_path, "the run was made with another config; resume with it")
         start = state["step"]
     elif last.exists():

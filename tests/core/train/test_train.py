@@ -1,6 +1,7 @@
 """Training: resume is bit-identical, runs refuse bad states, supervised mode trains."""
 
 import dataclasses
+import hashlib
 import json
 import shutil
 import warnings
@@ -63,6 +64,30 @@ def test_resume_continues_bit_identically(data, tmp_path):
     other = dataclasses.replace(FAST, lr=1e-4)
     with pytest.raises(InputError, match="another config"):
         _run(other, data, split, resume=True)
+
+
+def test_a_run_saved_before_a_config_field_existed_resumes(data, tmp_path):
+    # A run made before ModelConfig.correlation_radius existed: its checkpoint's config
+    # (and the digest of it) hold no such key. It resumes under today's config, which
+    # reads the missing field back at its value.
+    cfg = dataclasses.replace(FAST, model=dataclasses.replace(FAST.model, correlation_radius=0))
+    out = tmp_path / "old"
+
+    def interrupt(step, total, logs):
+        if step == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        train(cfg, data, out, progress=interrupt)
+    state = torch.load(out / "last.pt", weights_only=False)
+    for key in ("correlation_radius", "correlation_dim"):
+        del state["config"]["model"][key]
+    blob = json.dumps(state["config"], sort_keys=True).encode()
+    state["config_digest"] = hashlib.sha256(blob).hexdigest()[:16]  # as it was written then
+    torch.save(state, out / "last.pt")
+    _run(cfg, data, out, resume=True)
+    assert load_checkpoint(out / "last.pt")["step"] == FAST.steps
 
 
 def test_runs_refuse_bad_states(data, tmp_path):
