@@ -18,17 +18,15 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from .encoder import conv_block
+
 
 class LocalCorrelation(nn.Module):
     def __init__(self, in_ch: int, channels: int, radius: int, stride: int):
         super().__init__()
-        groups = min(8, channels)
-        while channels % groups:
-            groups -= 1
+        # the encoder's block, unpacked so the layers keep their flat indices
         self.phi = nn.Sequential(
-            nn.Conv2d(in_ch, channels, 3, 1, 1, bias=False),
-            nn.GroupNorm(groups, channels),
-            nn.ReLU(inplace=True),
+            *conv_block(in_ch, channels),
             nn.Conv2d(channels, channels, 1, bias=False),  # no bias: empty cells stay zero-ish
         )
         self.radius, self.stride, self.channels = radius, stride, channels

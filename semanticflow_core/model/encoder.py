@@ -19,7 +19,8 @@ import torch
 from torch import Tensor, nn
 
 
-def _block(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+def conv_block(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+    """3×3 convolution, GroupNorm (up to 8 groups that divide ``cout``), ReLU."""
     groups = min(8, cout)
     while cout % groups:
         groups -= 1
@@ -35,16 +36,18 @@ class BEVEncoder(nn.Module):
         super().__init__()
         if extra_ch and len(channels) < 2:
             raise ValueError("extra features need a stride-2 level")
-        self.stem = nn.Sequential(_block(in_ch, channels[0]), _block(channels[0], channels[0]))
+        self.stem = nn.Sequential(
+            conv_block(in_ch, channels[0]), conv_block(channels[0], channels[0])
+        )
         self.down = nn.ModuleList(
             nn.Sequential(
-                _block(channels[i], channels[i + 1], stride=2),
-                _block(channels[i + 1] + (extra_ch if i == 0 else 0), channels[i + 1]),
+                conv_block(channels[i], channels[i + 1], stride=2),
+                conv_block(channels[i + 1] + (extra_ch if i == 0 else 0), channels[i + 1]),
             )
             for i in range(len(channels) - 1)
         )
         self.up = nn.ModuleList(
-            _block(channels[i + 1] + channels[i], channels[i])
+            conv_block(channels[i + 1] + channels[i], channels[i])
             for i in reversed(range(len(channels) - 1))
         )
         self.out_channels = channels[0]
