@@ -61,7 +61,7 @@ VAL_DATA := runs/learning/val_12000_3x8
 checkpoint: $(STAMP)
 	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 48 --frames 8 --seed 11000
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
-	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_*.h5
+	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_???.h5
 	if [ -f runs/tiny_shipped/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --val $(VAL_DATA) --preset tiny \
 	  --steps 2500 --out runs/tiny_shipped $$R

@@ -56,13 +56,12 @@ def main() -> None:
     ap.add_argument("--set", nargs="*", default=[], help="config overrides, KEY=JSON")
     args = ap.parse_args()
 
-    from semanticflow_core.data import open_scene
+    from semanticflow_core.data import open_scene, scene_files
     from semanticflow_core.eval.scoring import ego_only, score_scene
     from semanticflow_core.model.infer import predict_pair
     from semanticflow_core.sim import SimConfig, simulate_scenes
     from semanticflow_core.train.checkpoint import load_model
     from semanticflow_core.train.config import PRESETS
-    from semanticflow_core.train.data import scene_files
     from semanticflow_core.train.loop import train
 
     warnings.simplefilter("ignore")

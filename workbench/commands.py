@@ -211,14 +211,18 @@ def demo(args: argparse.Namespace) -> int:
     from semanticflow_core.coarse.config import CoarseConfig
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.coarse.report import quality_report
+    from semanticflow_core.data import scene_files
 
     from .label import format_report, label_one
     from .log_cmd import record
     from .plots import topdown_png
 
-    scenes = sorted(Path(args.data).glob("*.h5")) if Path(args.data).is_dir() else []
-    if not scenes:
+    if not Path(args.data).is_dir():
         raise InputError(args.data, "no scene files (*.h5) here; run 'make sample-logs'")
+    try:
+        scenes = scene_files(args.data)
+    except InputError:
+        raise InputError(args.data, "no scene files (*.h5) here; run 'make sample-logs'") from None
     cfg = CoarseConfig()
     for path in scenes:
         with open_scene(path) as scene:

@@ -151,9 +151,9 @@ def add_bench_parser(sub) -> None:
 
 
 def bench(args: argparse.Namespace) -> int:
+    from semanticflow_core.data import scene_files
     from semanticflow_core.eval.bench import run_bench
     from semanticflow_core.train.checkpoint import load_model
-    from semanticflow_core.train.data import scene_files
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     extra = []

@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     for s in args.scenes:  # fail before any work on a bad argument
         if not s.is_file():
             raise InputError(s, "no such file")
+        open_scene(s).close()  # a sidecar caught by a glob, or no scene at all
     jobs = [(s, _out_path(s, args.out, many)) for s in args.scenes]
     results = []
     if args.jobs == 1 or not many:

@@ -141,8 +141,8 @@ def train(args: argparse.Namespace) -> int:
 
 
 def _live_view(args: argparse.Namespace, cfg: TrainConfig):
+    from semanticflow_core.data import scene_files
     from semanticflow_core.data.scene import Scene
-    from semanticflow_core.train.data import scene_files
 
     from .rerun_log.live import LiveView, open_live_stream
 

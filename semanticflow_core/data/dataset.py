@@ -11,7 +11,7 @@ import torch.utils.data
 from ..config import Config, param
 from ..errors import InputError
 from .frame import FramePair
-from .scene import Scene
+from .scene import Scene, scene_files
 
 
 @dataclass(frozen=True)
@@ -52,12 +52,7 @@ class PairDataset(torch.utils.data.Dataset):
         self.cfg = cfg or PairDatasetConfig()
         if isinstance(root, str | Path):
             root = Path(root)
-            if root.is_dir():
-                paths = sorted(root.glob("*.h5"))
-                if not paths:
-                    raise InputError(root, "no scene files (*.h5) in this folder")
-            else:
-                paths = [root]
+            paths = scene_files(root)
         else:
             paths = [Path(p) for p in root]
         self.scenes = [Scene(p) for p in paths]

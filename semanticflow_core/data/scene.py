@@ -56,6 +56,10 @@ class Scene:
         self._file: h5py.File | None = None
         self._pid: int | None = None
         f = self._h5()
+        kind = f.attrs.get("kind")
+        if kind is not None:  # label and review files are HDF5 too, and a glob picks them up
+            self.close()
+            raise InputError(self.path, f"a '{_plain(kind)}' file, not a scene")
         names = [k for k in f.keys() if isinstance(f.get(k, getlink=True), h5py.HardLink)]
         groups = [k for k in names if isinstance(f[k], h5py.Group)]
         if not groups:
@@ -106,7 +110,10 @@ class Scene:
 
     def num_points(self, i: int) -> int:
         """Point count of frame ``i`` from the dataset's shape, without reading it."""
-        return int(self._group(i)["lidar"].shape[0])
+        g = self._group(i)
+        if "lidar" not in g:
+            raise InputError(f"{self.path} [frame {self._keys[i]}]", "missing the 'lidar' dataset")
+        return int(g["lidar"].shape[0])
 
     def has_key(self, i: int, key: str) -> bool:
         return key in self._group(i)
@@ -160,6 +167,20 @@ class Scene:
         for i in range(self.num_pairs):
             f, nxt = nxt, self.frame(i + 1)
             yield FramePair.from_frames(f, nxt, self.ego_motion(i))
+
+
+def scene_files(root: str | Path) -> list[Path]:
+    """The scenes ``root`` names: a file is itself; a folder gives its ``*.h5`` files
+    without the ``*.labels.h5`` sidecars beside them, sorted."""
+    root = Path(root)
+    if not root.exists():
+        raise InputError(root, "no such file or folder")
+    if not root.is_dir():
+        return [root]
+    paths = sorted(p for p in root.glob("*.h5") if not p.name.endswith(".labels.h5"))
+    if not paths:
+        raise InputError(root, "no scene files (*.h5) in this folder")
+    return paths
 
 
 def open_scene(path: str | Path) -> Scene:

@@ -44,17 +44,6 @@ class TrainSample:
     cluster_has: np.ndarray | None = None  # (N,) bool: the point has a target
 
 
-def scene_files(data: Path) -> list[Path]:
-    paths = (
-        sorted(p for p in data.glob("*.h5") if not p.name.endswith(".labels.h5"))
-        if data.is_dir()
-        else [data]
-    )
-    if not paths:
-        raise InputError(data, "no scene files (*.h5) to train on")
-    return paths
-
-
 def prepare_labels(
     scenes: list[Path],
     cfg: CoarseConfig,

@@ -28,12 +28,13 @@ import torch
 import torch.distributed as dist
 
 from ..atomic import atomic_path
+from ..data.scene import scene_files
 from ..errors import InputError
 from ..losses.total import loss_terms, total
 from ..model.network import SemanticFlowNet
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import TrainConfig
-from .data import TrainingPairs, pack, prepare_labels, scene_files
+from .data import TrainingPairs, pack, prepare_labels
 from .pair_cache import cache_folder, prepare_pairs
 from .supervised import supervised_terms
 from .validate import best_so_far, better, validate

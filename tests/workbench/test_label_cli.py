@@ -84,3 +84,16 @@ def test_label_a_scene_with_nan_points(tmp_path):
             f.create_group(ts).create_dataset("lidar", data=pts)
     _one_line_error(run("label", path), "nan.h5 [frame 1]", "NaN")
     assert not (tmp_path / "nan.labels.h5").exists()
+
+
+def test_a_sidecar_caught_by_a_glob_is_refused_before_any_work(sim_scene, tmp_path):
+    # `label DIR/scene_*.h5` run a second time also matches scene_000.labels.h5
+    scene = tmp_path / "scene_000.h5"
+    shutil.copy(sim_scene, scene)
+    assert main(["label", str(scene)]) == 0
+    sidecar = tmp_path / "scene_000.labels.h5"
+    other = tmp_path / "scene_001.h5"
+    shutil.copy(sim_scene, other)
+    res = run("label", scene, sidecar, other, "--jobs", "2")
+    _one_line_error(res, str(sidecar), "'semanticflow-coarse-labels' file, not a scene")
+    assert not (tmp_path / "scene_001.labels.h5").exists()  # refused before any labelling

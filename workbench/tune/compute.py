@@ -22,6 +22,7 @@ from semanticflow_core.coarse.pipeline import FrameLabels
 from semanticflow_core.coarse.report import QualityReport
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data import open_scene
+from semanticflow_core.data import scene_files as core_scene_files
 from semanticflow_core.data.frame import FramePair
 from semanticflow_core.errors import InputError
 from semanticflow_core.inspect import frame_state
@@ -50,10 +51,7 @@ def scene_files(data_dir: str | Path) -> list[Path]:
         raise InputError(d, "no such folder")
     if not d.is_dir():
         raise InputError(d, "not a folder (give the folder holding the scene files)")
-    scenes = sorted(p for p in d.glob("*.h5") if not p.name.endswith(".labels.h5"))
-    if not scenes:
-        raise InputError(d, "no scene files (*.h5) here")
-    return scenes
+    return core_scene_files(d)
 
 
 @dataclass(frozen=True)

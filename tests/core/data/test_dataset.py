@@ -1,3 +1,4 @@
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -34,3 +35,18 @@ def test_empty_folder_and_one_frame_scene(tmp_path):
     write_toy_scene(tmp_path / "one.h5", frames=1)
     with pytest.raises(InputError, match="no frame pairs"):
         PairDataset(tmp_path)
+
+
+def test_a_folder_of_scenes_skips_their_label_sidecars(tmp_path):
+    from semanticflow_core.data import open_scene, scene_files
+
+    write_toy_scene(tmp_path / "a.h5", frames=3)
+    with h5py.File(tmp_path / "a.labels.h5", "w") as f:  # what `label` leaves beside it
+        f.attrs["kind"] = "semanticflow-coarse-labels"
+        f.create_group("1700000000000000000")
+    assert scene_files(tmp_path) == [tmp_path / "a.h5"]
+    assert len(PairDataset(tmp_path)) == 2
+    with pytest.raises(InputError, match="'semanticflow-coarse-labels' file, not a scene"):
+        open_scene(tmp_path / "a.labels.h5")
+    with pytest.raises(InputError, match="no such file or folder"):
+        scene_files(tmp_path / "missing")
