@@ -12,6 +12,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import InputError
+
 
 @contextlib.contextmanager
 def atomic_path(target: str | Path) -> Iterator[Path]:
@@ -33,3 +35,16 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def check_output_file(target: str | Path | None) -> None:
+    """Raise :class:`InputError` where ``target`` cannot become a file (a folder is there,
+    or its parent is a file); ``None`` (an output not asked for) passes."""
+    if target is None:
+        return
+    target = Path(target)
+    if target.is_dir():
+        raise InputError(target, "is a folder; give a file name for this output")
+    parent = next((p for p in target.parents if p.exists()), None)
+    if parent is not None and not parent.is_dir():
+        raise InputError(target, f"cannot be written: {parent} is a file, not a folder")

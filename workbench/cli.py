@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from semanticflow_core import __version__
+from semanticflow_core.atomic import check_output_file
 from semanticflow_core.errors import InputError
 
 from . import commands, curves, eval_cmd, label, log_cmd, model_cmds, tune_cmd, view_cmd
@@ -54,13 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
     av2 = csub.add_parser("av2", help="an Argoverse 2 sensor-dataset log")
     av2.add_argument("log_dir", type=Path, help="the log folder (with sensors/lidar/)")
     av2.add_argument("out", type=Path, help="output scene file (.h5)")
-    av2.set_defaults(func=commands.convert_av2)
+    av2.set_defaults(func=commands.convert_av2, outputs=("out",))
     kitti = csub.add_parser("kitti", help="a KITTI odometry sequence (velodyne/*.bin, poses)")
     kitti.add_argument("seq_dir", type=Path, help="the sequence folder (with velodyne/)")
     kitti.add_argument("out", type=Path, help="output scene file (.h5)")
     kitti.add_argument("--poses", type=Path, help="cam0 poses (default: SEQ/../../poses/<SEQ>.txt)")
     kitti.add_argument("--calib", type=Path, help="calib.txt with Tr (default: SEQ/calib.txt)")
-    kitti.set_defaults(func=commands.convert_kitti)
+    kitti.set_defaults(func=commands.convert_kitti, outputs=("out",))
 
     i = sub.add_parser("info", help="print a scene's summary and ground-truth statistics")
     i.add_argument("scene", type=Path)
@@ -87,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --pred: draw the true moving objects, the mask argmax and the predicted "
         "instances instead of the flow error",
     )
-    pl.set_defaults(func=commands.plot)
+    pl.set_defaults(func=commands.plot, outputs=("out",))
 
     label.add_parser(sub)
     model_cmds.add_parsers(sub)
@@ -120,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     warnings.showwarning = _one_line_warning
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        for name in getattr(args, "outputs", ()):  # refuse before hours of work, not after
+            check_output_file(getattr(args, name))
         return func(args) or 0
     except InputError as e:
         print(f"semanticflow: error: {e}", file=sys.stderr)

@@ -86,14 +86,12 @@ def add_parser(sub) -> None:
     c.add_argument("runs", type=Path, nargs="+", help="run folders (with metrics.jsonl)")
     c.add_argument("--out", type=Path, required=True, help="output .png")
     c.add_argument("--smooth", type=int, default=50, help="moving-average window (steps)")
-    c.set_defaults(func=curves)
+    c.set_defaults(func=curves, outputs=("out",))
 
 
 def curves(args: argparse.Namespace) -> int:
     if args.smooth < 1:
         raise InputError("--smooth", f"must be at least 1, got {args.smooth}")
-    if args.out.is_dir():
-        raise InputError(args.out, "is a directory; give a .png file name")
     for r in args.runs:
         read_metrics(r)  # fail before drawing anything
     curves_png(args.runs, args.out, args.smooth)

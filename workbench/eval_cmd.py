@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
         help="ignore ground-truth objects with fewer points (default 50)",
     )
     p.add_argument("--json", type=Path, help="also write the metrics as JSON here")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, outputs=("json",))
 
     e = sub.add_parser("export", help="write predictions in a benchmark's submission layout")
     esub = e.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
     av2.add_argument("--out", type=Path, required=True, help="submission archive (.zip)")
     av2.add_argument("--masks", type=Path, help="AV2's official mask archive (.zip)")
     av2.add_argument("--log-id", help="the AV2 log id (default: from the scene file)")
-    av2.set_defaults(func=export_av2)
+    av2.set_defaults(func=export_av2, outputs=("out",))
 
 
 def _f(v, d=4) -> str:
@@ -147,7 +147,7 @@ def add_bench_parser(sub) -> None:
         "± std over the checkpoints of that preset (e.g. three training seeds)",
     )
     b.add_argument("--json", type=Path, help="also write the tables as JSON here")
-    b.set_defaults(func=bench)
+    b.set_defaults(func=bench, outputs=("json",))
 
 
 def bench(args: argparse.Namespace) -> int:

@@ -46,7 +46,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", type=Path, help="write the report as JSON here")
     p.add_argument("--jobs", type=int, default=1, help="label this many scenes in parallel")
     p.add_argument("--force", action="store_true", help="relabel even when up to date")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, outputs=("json",))
 
 
 def resolve_config(args: argparse.Namespace) -> CoarseConfig:

@@ -63,14 +63,14 @@ def add_parsers(sub) -> None:
         choices=("rigid",),
         help="rigid: replace each moving instance's flow by an ICP fit seeded by it",
     )
-    i.set_defaults(func=infer)
+    i.set_defaults(func=infer, outputs=("out",))
 
     e = sub.add_parser(
         "export-checkpoint", help="a shippable checkpoint: weights and config, no optimizer state"
     )
     e.add_argument("src", type=Path)
     e.add_argument("dst", type=Path)
-    e.set_defaults(func=export)
+    e.set_defaults(func=export, outputs=("dst",))
 
 
 def _config(args: argparse.Namespace) -> TrainConfig:

@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
     p.add_argument("--config", type=Path, help="a ReviewConfig as JSON (thresholds)")
     p.add_argument("--top", type=int, default=20, help="entries and frames to print (default 20)")
     p.add_argument("--json", type=Path, help="write the whole report as JSON here")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, outputs=("json",))
 
 
 def resolve_labels(scene_path: Path, given: Path | None, scene) -> LabelsFile | None:

@@ -23,6 +23,9 @@ from ..errors import InputError
 from .config import CoarseConfig
 from .pipeline import FrameLabels
 
+# The file attribute that tells a label sidecar from a scene (both are HDF5).
+KIND = "semanticflow-coarse-labels"
+
 
 def scene_fingerprint(scene: Scene) -> str:
     """Cheap identity of a scene from metadata only: timestamps and point counts."""
@@ -67,7 +70,7 @@ def write_labels(
         "scene": scene.path.name,
         "scene_fingerprint": scene_fingerprint(scene),
         "version": __version__,
-        "kind": "semanticflow-coarse-labels",
+        "kind": KIND,
     }
     with SceneWriter(path, attrs=attrs) as w:
         for lab in labels:
@@ -135,14 +138,19 @@ class LabelsFile:
 def open_labels(path: str | Path, scene: Scene | None = None) -> LabelsFile:
     """Open a label sidecar; with ``scene``, check that its timestamps are the scene's."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "a folder, not a label file (SCENE.labels.h5)")
     if not path.is_file():
-        raise InputError(path, "no such file")
+        raise InputError(path, "no such label file")
     try:
         with h5py.File(path, "r") as f:
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
             stamps = sorted(int(k) for k in f.keys())
     except (OSError, ValueError) as e:
         raise InputError(path, f"not a readable label file ({str(e).splitlines()[0]})") from None
+    if attrs.get("kind") != KIND:
+        what = "a scene, not" if "kind" not in attrs and "source" in attrs else "not"
+        raise InputError(path, f"{what} a label file (`semanticflow label` writes those)")
     if scene is not None and stamps != scene.timestamps:
         raise InputError(path, f"its {len(stamps)} timestamps are not those of {scene.path.name}")
     return LabelsFile(path, attrs, stamps)
