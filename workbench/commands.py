@@ -161,13 +161,15 @@ def plot(args: argparse.Namespace) -> int:
     from .plots import error_png, instances_png, topdown_png
 
     with open_scene(args.scene) as scene:
-        if scene.num_pairs == 0:
-            raise InputError(args.scene, "the scene has only one frame; a pair needs two")
-        if not 0 <= args.frame < scene.num_pairs:
-            raise InputError(args.scene, f"--frame must be in 0..{scene.num_pairs - 1}")
         if args.instances and args.pred is None:
             raise InputError("--instances", "needs --pred PRED.h5")
         if args.pred is not None:
+            if scene.num_pairs == 0:
+                raise InputError(args.scene, "the scene has only one frame; a pair needs two")
+            if not 0 <= args.frame < scene.num_pairs:  # predictions are per pair: not the last
+                raise InputError(
+                    args.scene, f"--frame must be in 0..{scene.num_pairs - 1} with --pred"
+                )
             import h5py
 
             from semanticflow_core.eval.evaluate import read_prediction
@@ -189,11 +191,14 @@ def plot(args: argparse.Namespace) -> int:
                 error_png(pair, flow, args.out, extent_m=args.extent, title=title)
             print(f"wrote {args.out}")
             return 0
+        if not 0 <= args.frame < len(scene):
+            raise InputError(args.scene, f"--frame must be in 0..{len(scene) - 1}")
+        last = args.frame == len(scene) - 1  # the last sweep has no t+1: no flow arrows
         topdown_png(
-            scene.pair(args.frame),
+            scene.frame(args.frame) if last else scene.pair(args.frame),
             args.out,
             extent_m=args.extent,
-            title=f"{Path(args.scene).name}, frame {args.frame}",
+            title=f"{Path(args.scene).name}, frame {args.frame}" + (" (last)" if last else ""),
         )
     print(f"wrote {args.out}")
     return 0

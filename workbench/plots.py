@@ -8,9 +8,11 @@ import numpy as np
 
 from semanticflow_core import categories as cat
 from semanticflow_core.atomic import atomic_path
-from semanticflow_core.data.frame import FramePair
+from semanticflow_core.data.frame import Frame, FramePair
 
-# Category colours for the picture; anything not listed uses the "other" colour.
+from .palette import instance_colour
+
+# Category colours for the picture; the rest get a hue of their own (category_colour).
 _COLOURS = {
     "REGULAR_VEHICLE": "#1f77b4",
     "PEDESTRIAN": "#d62728",
@@ -20,24 +22,31 @@ _COLOURS = {
     "BUS": "#9467bd",
     "TRUCK": "#17becf",
 }
-_OTHER = "#2ca02c"
+
+
+def category_colour(index: int) -> str:
+    """A colour of its own for a category the table above does not list."""
+    r, g, b = instance_colour(index)
+    return f"#{r:02x}{g:02x}{b:02x}"
 
 
 def topdown_png(
-    pair: FramePair,
+    source: FramePair | Frame,
     out: str | Path,
     extent_m: float = 50.0,
     title: str = "",
     arrows_per_object: int = 4,
 ) -> Path:
     """Bird's-eye view of frame t: ground light grey, structures dark grey, foreground by
-    category, and arrows of the residual (non-ego) ground-truth flow scaled to 1 s."""
+    category, and arrows of the residual (non-ego) ground-truth flow scaled to 1 s. A
+    lone :class:`Frame` (a scene's last sweep, which has no t+1) is drawn without arrows."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    f = pair.frame0
+    pair = source if isinstance(source, FramePair) else None
+    f = pair.frame0 if pair is not None else source
     p = f.points
     inside = (np.abs(p[:, 0]) < extent_m) & (np.abs(p[:, 1]) < extent_m)
     ground = f.ground_mask if f.ground_mask is not None else np.zeros(f.num_points, bool)
@@ -56,11 +65,11 @@ def topdown_png(
             p[sel, 0],
             p[sel, 1],
             s=1.5,
-            c=_COLOURS.get(name, _OTHER),
+            c=_COLOURS.get(name) or category_colour(int(c)),
             linewidths=0,
             label=name.lower().replace("_", " "),
         )
-    if f.flow is not None and pair.ego_motion is not None:
+    if pair is not None and f.flow is not None and pair.ego_motion is not None:
         residual = f.flow - pair.ego_flow()
         dyn = inside & pair.dynamic_mask()
         idx = _spread(dyn, f.instance_id, arrows_per_object)
@@ -218,7 +227,7 @@ def instances_png(
         ("mask argmax l̂ (slots > 0)", label),
         ("instances (p_fg > 0.5, grouped by distance and flow)", instance),
     ]
-    if f.flow is not None and pair.ego_motion is not None:
+    if pair is not None and f.flow is not None and pair.ego_motion is not None:
         panels.insert(0, ("true moving objects", dynamic_objects(pair)))
     fig, axes = plt.subplots(1, len(panels), figsize=(8 * len(panels), 8), dpi=90)
     cmap = plt.get_cmap("tab20")

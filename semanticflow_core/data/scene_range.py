@@ -92,6 +92,10 @@ def parse_frames(text: str | None, n: int, source: str | Path = "--frames") -> r
         if not 0 <= i < n:
             raise InputError(source, f"frame {text} is not in a {n}-frame scene")
         return range(i, i + 1)
+    if any(e is not None and not -n <= e <= n for e in ends):  # a slice would clamp quietly
+        raise InputError(
+            source, f"'{text}' reaches beyond the {n}-frame scene (frames 0 to {n - 1})"
+        )
     r = range(n)[slice(*ends)]
     if len(r) == 0:
         raise InputError(source, f"'{text}' selects no frames of a {n}-frame scene")

@@ -30,8 +30,10 @@ def test_parse_frames():
     assert parse_frames("-2:", 8) == range(6, 8)
     assert parse_frames("4", 8) == range(4, 5)
     assert parse_frames("-1", 8) == range(7, 8)
+    assert parse_frames("5:8", 8) == range(5, 8) and parse_frames("-8:", 8) == range(8)
     for bad, why in (("9", "not in"), ("5:5", "no frames"), ("x:2", "not a frame range"),
-                     ("1:2:3", "not a frame range")):  # fmt: skip
+                     ("1:2:3", "not a frame range"), ("5:50", "beyond the 8-frame"),
+                     ("-9:", "beyond the 8-frame")):  # fmt: skip
         with pytest.raises(InputError, match=why):
             parse_frames(bad, 8)
 

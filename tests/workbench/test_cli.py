@@ -70,6 +70,11 @@ def test_simulate_then_plot(tmp_path, capsys):
 
     h, w, _ = matplotlib.image.imread(png).shape
     assert (h, w) == (990, 990)
+    # the last sweep has no t+1 but is a sweep like the others: drawn, without arrows
+    last = tmp_path / "last.png"
+    assert main(["plot", str(paths[0]), "--frame", "1", "--out", str(last)]) == 0
+    assert matplotlib.image.imread(last).shape[:2] == (990, 990)
+    assert main(["plot", str(paths[0]), "--frame", "2", "--out", str(last)]) == 2
 
 
 def test_convert_av2(av2_log, tmp_path):
@@ -100,7 +105,7 @@ def test_user_errors_are_one_line(tmp_path):
         f.create_group("2").create_dataset("lidar", data=np.zeros((3, 3), np.float32))
     _one_line_error(run("info", nan), "nan.h5 [frame 1]", "NaN")
     one = write_toy_scene(tmp_path / "one.h5", frames=1)
-    _one_line_error(run("plot", one, "--out", tmp_path / "x.png"), "only one frame")
+    _one_line_error(run("plot", one, "--frame", "1", "--out", tmp_path / "x.png"), "0..0")
     assert not (tmp_path / "x.png").exists()
     _one_line_error(run("convert", "av2", tmp_path, tmp_path / "o.h5"), "not an AV2 sensor log")
     assert not (tmp_path / "o.h5").exists()

@@ -50,3 +50,16 @@ def test_instances_picture(sim_scene, tmp_path):
         run("plot", sim_scene, "--instances", "--out", tmp_path / "z.png"), "needs --pred"
     )
     assert not (tmp_path / "z.png").exists()
+
+
+def test_every_category_in_the_legend_has_a_colour_of_its_own():
+    from semanticflow_core.categories import AV2_CATEGORIES, INDEX
+    from workbench.plots import _COLOURS, category_colour
+
+    def colour(name):
+        return _COLOURS.get(name) or category_colour(INDEX[name])
+
+    # these three shared the "other" green before
+    assert len({colour(n) for n in ("BOLLARD", "CONSTRUCTION_CONE", "MOTORCYCLE")}) == 3
+    unlisted = [n for n in AV2_CATEGORIES if n not in _COLOURS]
+    assert len({colour(n) for n in unlisted}) == len(unlisted)
