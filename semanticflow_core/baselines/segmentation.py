@@ -13,6 +13,8 @@ Labels are (N,) int, 0 for ground and noise.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from sklearn.cluster import AgglomerativeClustering
 from sklearn.neighbors import kneighbors_graph
@@ -51,6 +53,11 @@ def ward_instances(
     graph = kneighbors_graph(centres, k, include_self=False)
     ward = AgglomerativeClustering(
         n_clusters=None, distance_threshold=distance_threshold, linkage="ward", connectivity=graph
-    ).fit(centres)
+    )
+    with warnings.catch_warnings():
+        # A street's k-NN graph is never one component; scikit-learn then joins the parts
+        # itself, which is what the baseline wants, and says so once per frame.
+        warnings.filterwarnings("ignore", "the number of connected components", UserWarning)
+        ward.fit(centres)
     out[ng] = relabel(ward.labels_[inverse] + 1, min_points)
     return out

@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 
 from semanticflow_core.baselines.icp_flow import icp_flow
@@ -43,7 +45,11 @@ def test_nsfp_moves_points_onto_the_next_frame():
 def test_segmentation_baselines_separate_the_wall_and_the_car():
     pc0, _ = _scene(2)
     g = np.zeros(len(pc0), bool)
-    for labels in (dbscan_instances(pc0, g), ward_instances(pc0, g)):
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        ward = ward_instances(pc0, g)  # the wall and the car: two components of the graph
+    assert not [w for w in said if "connected components" in str(w.message)]
+    for labels in (dbscan_instances(pc0, g), ward):
         wall, car = labels[:600], labels[600:]
         assert len(set(car)) == 1 and car[0] > 0
         assert car[0] not in set(wall)
