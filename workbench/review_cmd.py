@@ -52,14 +52,48 @@ def resolve_labels(scene_path: Path, given: Path | None, scene) -> LabelsFile | 
     return open_labels(path, scene)
 
 
-def open_commands(scene: Path | str, frame: int, labels: Path | str | None) -> dict[str, str]:
-    """The commands that open ``frame``: its Rerun recording and the Viser viewer."""
+def pred_checkpoint(pred: Path | str | None) -> str | None:
+    """The checkpoint a predictions file was made with (``infer`` records it), or None."""
+    if pred is None:
+        return None
+    import h5py
+
+    try:
+        with h5py.File(pred, "r") as f:
+            ck = f.attrs.get("checkpoint")
+    except OSError:
+        return None
+    return None if ck is None else str(ck.decode() if isinstance(ck, bytes) else ck)
+
+
+def log_args(
+    scene: Path | str, frame: int, labels: Path | str | None, checkpoint: str | None = None
+) -> list[str]:
+    """``semanticflow log``'s arguments for one frame (after the program name)."""
     lab = ["--labels", str(labels)] if labels is not None else []
-    log = ["semanticflow", "log", str(scene), "--frames", f"{frame}:{frame + 1}", *lab]
+    ck = ["--checkpoint", checkpoint] if checkpoint else []
+    return ["log", str(scene), "--frames", f"{frame}:{frame + 1}", *lab, *ck]
+
+
+def open_commands(
+    scene: Path | str, frame: int, labels: Path | str | None, checkpoint: str | None = None
+) -> dict[str, str]:
+    """The commands that open ``frame``: its Rerun recording and the Viser viewer; with
+    ``checkpoint`` (an entry about predictions) both run that model, so they show it."""
+    lab = ["--labels", str(labels)] if labels is not None else []
+    ck = ["--checkpoint", checkpoint] if checkpoint else []
+    log = ["semanticflow", *log_args(scene, frame, labels, checkpoint)]
+    view = ["semanticflow", "view", str(scene), "--frame", str(frame), *lab, *ck]
     return {
         "rerun": shlex.join([*log, "--save", f"review_frame_{frame}.rrd"]),
-        "viser": shlex.join(["semanticflow", "view", str(scene), "--frame", str(frame), *lab]),
+        "viser": shlex.join(view),
     }
+
+
+def entry_checkpoint(e, checkpoint: str | None) -> str | None:
+    """``checkpoint`` for an entry about the predictions, None for one about the labels."""
+    source = e["source"] if isinstance(e, dict) else e.source
+    return checkpoint if source != "labels" else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,19 +109,25 @@ def run(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     labels_path = labels.path if labels is not None else None
-    print(format_report(rep, args.top, labels_path))
+    ck = pred_checkpoint(args.pred)
+    print(format_report(rep, args.top, labels_path, ck))
     if args.json:
         with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(report_json(rep, labels_path), indent=2) + "\n")
+            tmp.write_text(json.dumps(report_json(rep, labels_path, ck), indent=2) + "\n")
         print(f"\nreport: {args.json}")
     return 0
 
 
-def report_json(rep: ReviewReport, labels: Path | None) -> dict:
-    """The core report's JSON, each entry and frame with the commands that open it."""
+def report_json(rep: ReviewReport, labels: Path | None, checkpoint: str | None = None) -> dict:
+    """The core report's JSON, each entry and frame with the commands that open it
+    (with ``checkpoint``, the model behind the predictions, where they are reviewed)."""
     out = rep.to_json()
-    for row in out["entries"] + out["frames"]:
-        row["commands"] = open_commands(rep.scene, row["frame"], labels)
+    for row in out["entries"]:
+        row["commands"] = open_commands(
+            rep.scene, row["frame"], labels, entry_checkpoint(row, checkpoint)
+        )
+    for row in out["frames"]:
+        row["commands"] = open_commands(rep.scene, row["frame"], labels, checkpoint)
     return out
 
 
@@ -99,7 +139,9 @@ def _kind(e: ReviewEntry) -> str:
     return e.kind.replace("_", " ")
 
 
-def format_report(rep: ReviewReport, top: int, labels: Path | None) -> str:
+def format_report(
+    rep: ReviewReport, top: int, labels: Path | None, checkpoint: str | None = None
+) -> str:
     with_gt = sum(f.ground_truth for f in rep.frames)
     lines = [
         f"review of {rep.scene}: {len(rep.frames)} frames ({with_gt} with ground truth), "
@@ -137,6 +179,6 @@ def format_report(rep: ReviewReport, top: int, labels: Path | None) -> str:
     lines += ["", "open a frame"]
     for f in shown:
         if f.entries:
-            c = open_commands(rep.scene, f.frame, labels)
+            c = open_commands(rep.scene, f.frame, labels, checkpoint)
             lines.append(f"- frame {f.frame}: `{c['rerun']}` or `{c['viser']}`")
     return "\n".join(lines)

@@ -208,7 +208,7 @@ def test_without_ground_truth_logs_what_needs_none(tmp_path):
 def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
     out = tmp_path / "x.rrd"
     _one_line_error(run("log", tmp_path / "missing.h5", "--save", out), "no such file")
-    _one_line_error(run("log", SCENE, "--frames", "40:50", "--save", out), "selects no frames")
+    _one_line_error(run("log", SCENE, "--frames", "40:50", "--save", out), "reaches beyond the")
     _one_line_error(run("log", SCENE, "--frames", "a:b", "--save", out), "not a frame range")
     _one_line_error(
         run("log", SCENE, "--checkpoint", CKPT, "--preset", "paper", "--save", out), "preset"

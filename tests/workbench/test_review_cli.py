@@ -120,5 +120,27 @@ def test_review_bad_input(sample, tmp_path, capsys):
             w.add_group(ts, {"flow": np.zeros((5, 3), np.float32), "label": np.zeros(5, np.int32)})
     _err(capsys, ["review", scene, "--pred", short], "short.h5", "prediction for 5 points")
     _err(capsys, ["review", scene, "--top", "0"], "--top")
-    _err(capsys, ["review", scene, "--frames", "9:12"], "selects no frames")
+    _err(capsys, ["review", scene, "--frames", "9:12"], "reaches beyond the")
     assert not list(tmp_path.glob("*.json"))
+
+
+def test_commands_of_prediction_entries_run_the_model_that_made_them(sample, tmp_path, capsys):
+    scene, labels = sample
+    ego = tmp_path / "ego.h5"
+    with open_scene(scene) as s, SceneWriter(ego, attrs={"checkpoint": "runs/a b/best.pt"}) as w:
+        for pair in s.pairs():  # what infer writes, with the checkpoint it ran
+            n = pair.frame0.num_points
+            w.add_group(
+                pair.frame0.timestamp_ns,
+                {"flow": pair.ego_flow().astype(np.float32), "label": np.zeros(n, np.int32)},
+            )
+    out_json = tmp_path / "r.json"
+    assert main(["review", str(scene), "--pred", str(ego), "--json", str(out_json)]) == 0
+    out = capsys.readouterr().out
+    rep = json.loads(out_json.read_text())
+    by_source = {e["source"]: e["commands"] for e in rep["entries"]}
+    assert {"labels", "pred"} <= set(by_source)
+    for name in ("rerun", "viser"):
+        assert "--checkpoint 'runs/a b/best.pt'" in by_source["pred"][name]
+        assert "--checkpoint" not in by_source["labels"][name]
+    assert "--checkpoint 'runs/a b/best.pt'" in out.split("open a frame")[1]

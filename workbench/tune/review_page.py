@@ -25,7 +25,7 @@ from semanticflow_core.config import tunables
 from semanticflow_core.errors import InputError
 from semanticflow_core.eval.review import ReviewConfig, ReviewEntry, ReviewReport
 from workbench import palette
-from workbench.review_cmd import open_commands
+from workbench.review_cmd import entry_checkpoint, log_args, open_commands, pred_checkpoint
 
 _MAX_BACKGROUND = 20000  # points drawn around an entry, so the browser stays quick
 
@@ -193,26 +193,17 @@ def topdown_figure(points: np.ndarray, e: ReviewEntry, half_m: float = 20.0):
     return fig
 
 
-def _recording(scene: Path, e: ReviewEntry, labels: str | None, cmds: dict) -> None:
+def _recording(
+    scene: Path, e: ReviewEntry, labels: str | None, cmds: dict, checkpoint: str | None
+) -> None:
     if not log_available():
         st.info("`semanticflow log` is not in this install yet; run the command above later")
         return
-    key = f"review_rrd_{scene}_{e.frame}_{labels}"
+    key = f"review_rrd_{scene}_{e.frame}_{labels}_{checkpoint}"
     if st.button("write the Rerun recording of this frame", key="review_write_rrd"):
         out = Path(tempfile.mkdtemp(prefix="review_")) / f"review_frame_{e.frame}.rrd"
-        cmd = [
-            sys.executable,
-            "-m",
-            "workbench.cli",
-            "log",
-            str(scene),
-            "--frames",
-            f"{e.frame}:{e.frame + 1}",
-            "--save",
-            str(out),
-        ]
-        if labels:
-            cmd[-2:-2] = ["--labels", labels]
+        args = log_args(scene, e.frame, labels, checkpoint)
+        cmd = [sys.executable, "-m", "workbench.cli", *args, "--save", str(out)]
         with st.spinner(f"running {cmds['rerun']}"):
             res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
         if res.returncode != 0 or not out.is_file():
@@ -240,7 +231,8 @@ def _drill_down(rep: ReviewReport, scene: Path, labels: str | None) -> None:
         f"(badness {e.badness:.2f} × log2(1 + {e.points}))"
     )
     st.write(e.reason)
-    cmds = open_commands(scene, e.frame, labels)
+    checkpoint = entry_checkpoint(e, pred_checkpoint(rep.pred))
+    cmds = open_commands(scene, e.frame, labels, checkpoint)
     st.code(f"{cmds['rerun']}\n{cmds['viser']}", language="bash")
     c1, c2 = st.columns([3, 1])
     with c1:
@@ -248,7 +240,7 @@ def _drill_down(rep: ReviewReport, scene: Path, labels: str | None) -> None:
         st.plotly_chart(topdown_figure(pts, e), width="stretch")
     with c2:
         st.json({k: v for k, v in e.to_json()["details"].items()})
-        _recording(scene, e, labels, cmds)
+        _recording(scene, e, labels, cmds, checkpoint)
 
 
 def render(scene: str | Path | None = None) -> None:
