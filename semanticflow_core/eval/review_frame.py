@@ -15,10 +15,12 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .. import categories
 from ..coarse.pipeline import FrameLabels
 from ..data.frame import DYNAMIC_SPEED_MPS, FramePair
 from ..errors import InputError
 from ..geometry import transform_points
+from .flow import META_CLASSES
 from .objects import dynamic_objects
 from .review import ReviewEntry, severity
 from .segmentation import contingency
@@ -36,6 +38,7 @@ class ReviewFrame:
         gt_dynamic: (N,) bool ground-truth dynamic; None without ground truth.
         gt_objects: (N,) int moving ground-truth objects (0 elsewhere); None without.
         gt_instance: (N,) int every ground-truth instance (0 = background); None without.
+        gt_category: (N,) int AV2 category index (0 = none); None without.
         gt_speed: (N,) ground-truth residual speed (m/s); None without.
         epe: (N,) ‖predicted − ground-truth flow‖ (m); None without both.
         pred_dynamic: (N,) bool predicted residual speed ≥ 0.5 m/s; None without --pred.
@@ -52,6 +55,7 @@ class ReviewFrame:
     gt_dynamic: np.ndarray | None = None
     gt_objects: np.ndarray | None = None
     gt_instance: np.ndarray | None = None
+    gt_category: np.ndarray | None = None
     gt_speed: np.ndarray | None = None
     epe: np.ndarray | None = None
     pred_dynamic: np.ndarray | None = None
@@ -95,6 +99,8 @@ def review_inputs(
         kw["gt_objects"] = dynamic_objects(pair)
         inst = f.instance_id if f.instance_id is not None else np.zeros(n, np.int32)
         kw["gt_instance"] = inst.astype(np.int64)
+        cat = f.category if f.category is not None else np.zeros(n, np.uint8)
+        kw["gt_category"] = cat.astype(np.int64)
     else:
         scored = ~ground
     if pred_flow is not None:
@@ -124,6 +130,25 @@ def review_inputs(
 
 
 # -- helpers -------------------------------------------------------------------------
+
+
+def describe_instance(x: ReviewFrame, inst: int, idx: np.ndarray) -> str:
+    """A ground-truth instance in words, as a developer names it: "parked regular vehicle
+    70", "standing pedestrian 12", "static bollard 3", "moving bicyclist 5" (by its
+    points among ``idx``: their main category, and whether most of them move)."""
+    own = idx[x.gt_instance[idx] == inst]
+    c = dominant(x.gt_category[own]) if x.gt_category is not None else 0
+    moving = bool(x.gt_dynamic[own].mean() > 0.5) if len(own) else False
+    if c == 0:
+        return f"{'moving' if moving else 'static'} ground-truth instance {inst}"
+    name = categories.name_of(c)
+    still = "parked" if name in _PARKED else "standing" if name in _STANDING else "static"
+    return f"{'moving' if moving else still} {name.lower().replace('_', ' ')} {inst}"
+
+
+_PARKED = {*META_CLASSES["CAR"], *META_CLASSES["OTHER_VEHICLES"], "BICYCLE", "MOTORCYCLE",
+           "WHEELED_DEVICE"}  # fmt: skip
+_STANDING = {*META_CLASSES["PEDESTRIAN"], "BICYCLIST", "MOTORCYCLIST", "WHEELED_RIDER"}
 
 
 def connected_segments(points: np.ndarray, mask: np.ndarray, link_m: float) -> np.ndarray:

@@ -13,6 +13,7 @@ from .review import ReviewConfig, ReviewEntry
 from .review_frame import (
     ReviewFrame,
     connected_segments,
+    describe_instance,
     dominant,
     groups,
     make_entry,
@@ -85,7 +86,7 @@ def _false_dynamic(x: ReviewFrame, flag, ids, source: str, cfg) -> list[ReviewEn
             continue
         dom, inst = dominant(ids[static]), dominant(x.gt_instance[static])
         what = f"mostly {_SEG[source]} {dom}" if dom > 0 else f"in no {_SEG[source]}"
-        gt = f"ground-truth instance {inst}, not moving" if inst > 0 else "static background"
+        gt = describe_instance(x, inst, static) if inst > 0 else "static background"
         reason = (
             f"{len(static)} {_DYN[source]} points ({pct(share)} of a {len(idx)}-point "
             f"segment, {where(x, idx)}, {what}) are static in the ground truth ({gt})"
@@ -157,7 +158,7 @@ def _flow_outliers(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
         e = x.epe[idx]
         b = min(1.0, float(e.mean()) / cfg.epe_severe_m)
         inst = dominant(x.gt_instance[idx])
-        what = f"ground-truth instance {inst}" if inst > 0 else "static background"
+        what = describe_instance(x, inst, idx) if inst > 0 else "static background"
         reason = (
             f"a {len(idx)}-point group of {what} ({where(x, idx)}) has predicted flow "
             f"EPE above {thr:.2f} m: mean {e.mean():.2f} m, max {e.max():.2f} m"

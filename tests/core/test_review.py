@@ -250,3 +250,23 @@ def test_real_perfect_and_ego_only_predictions(real):
         assert big and missed == {int(o) for o in big}  # ego-only flow misses every mover
         outliers = {e.object_id for e in got if e.kind == "flow_outlier" and e.object_id in big}
         assert outliers == {int(o) for o in big if residual[scored & (objects == o)].mean() > 0.3}
+
+
+def test_reasons_name_a_ground_truth_instance_by_what_it_is():
+    from semanticflow_core.categories import INDEX
+    from semanticflow_core.eval.review_frame import ReviewFrame, describe_instance
+
+    inst = np.array([70, 70, 70, 12, 12, 3, 5, 5, 9])
+    names = ["REGULAR_VEHICLE"] * 3 + ["PEDESTRIAN"] * 2 + ["BOLLARD"] + ["BICYCLIST"] * 2
+    cat = np.array([INDEX[n] for n in names] + [0])
+    dyn = np.array([0, 0, 0, 0, 0, 0, 1, 1, 0], bool)
+    n = len(inst)
+    x = ReviewFrame(0, 0, np.zeros((n, 3), np.float32), np.ones(n, bool), np.zeros(n, bool),
+                    np.zeros(n, np.int64), gt_dynamic=dyn, gt_instance=inst,
+                    gt_category=cat)  # fmt: skip
+    every = np.arange(n)
+    assert describe_instance(x, 70, every) == "parked regular vehicle 70"
+    assert describe_instance(x, 12, every) == "standing pedestrian 12"
+    assert describe_instance(x, 3, every) == "static bollard 3"
+    assert describe_instance(x, 5, every) == "moving bicyclist 5"
+    assert describe_instance(x, 9, every) == "static ground-truth instance 9"
