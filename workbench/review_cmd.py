@@ -128,7 +128,23 @@ def report_json(rep: ReviewReport, labels: Path | None, checkpoint: str | None =
         )
     for row in out["frames"]:
         row["commands"] = open_commands(rep.scene, row["frame"], labels, checkpoint)
+    index = {id(e): i for i, e in enumerate(rep.entries)}
+    out["objects"] = [  # the table's rows: an object's entries over frames, worst first
+        {"frames": list(g.frames), "entries": [index[id(e)] for e in g.entries]}
+        for g in rep.top_objects(len(rep.entries))
+    ]
     return out
+
+
+def frame_runs(frames: tuple[int, ...]) -> str:
+    """Frame indices as runs: (2, 4, 5, 6) -> "2, 4–6"."""
+    runs: list[list[int]] = []
+    for f in frames:
+        if runs and f == runs[-1][1] + 1:
+            runs[-1][1] = f
+        else:
+            runs.append([f, f])
+    return ", ".join(str(a) if a == b else f"{a}–{b}" for a, b in runs)
 
 
 def _cell(text: str) -> str:
@@ -153,16 +169,19 @@ def format_report(
     if not rep.entries:
         lines.append("no failures found with these thresholds")
     else:
+        shown = rep.top_objects(top)
         lines += [
-            f"top {min(top, len(rep.entries))} entries",
+            f"top {len(shown)} failures (an object's entries over several frames are one row; "
+            "the reason is its worst frame's)",
             "",
-            "| rank | frame | kind | source | id | points | severity | reason |",
-            "|---:|---:|---|---|---:|---:|---:|---|",
+            "| rank | frames | kind | source | id | points | severity | reason |",
+            "|---:|---|---|---|---:|---:|---:|---|",
         ]
-        for r, e in enumerate(rep.top(top), start=1):
+        for r, g in enumerate(shown, start=1):
+            e = g.first
             lines.append(
-                f"| {r} | {e.frame} | {_kind(e)} | {e.source} | {e.object_id} | {e.points} | "
-                f"{e.severity:.2f} | {_cell(e.reason)} |"
+                f"| {r} | {frame_runs(g.frames)} | {_kind(e)} | {e.source} | {e.object_id} | "
+                f"{e.points} | {e.severity:.2f} | {_cell(e.reason)} |"
             )
     lines += [
         "",

@@ -240,6 +240,41 @@ class FrameSummary:
         }
 
 
+def object_key(e: ReviewEntry) -> tuple:
+    """What an entry is about, the same across frames: (kind, source, ground-truth
+    instance) where one is known (ground-truth ids are the scene's, so they hold from
+    frame to frame; cluster and predicted ids do not), else the entry alone."""
+    gt = e.details.get("gt_instance", e.object_id) if e.kind in GT_KINDS else 0
+    if e.kind == "merged" or not gt:
+        return (e.kind, e.source, "frame", e.frame, e.object_id, e.timestamp_ns, e.points)
+    return (e.kind, e.source, "gt", int(gt))
+
+
+@dataclass(frozen=True)
+class ObjectEntries:
+    """One failure of one object over the frames it shows in.
+
+    Attributes:
+        entries: its entries, most severe first (``entries[0]`` speaks for it).
+        frames: the frames they are on, in order.
+        severity: the most severe entry's (so the object ranks where its worst frame would).
+    """
+
+    entries: tuple[ReviewEntry, ...]
+
+    @property
+    def first(self) -> ReviewEntry:
+        return self.entries[0]
+
+    @property
+    def frames(self) -> tuple[int, ...]:
+        return tuple(sorted({e.frame for e in self.entries}))
+
+    @property
+    def severity(self) -> float:
+        return self.first.severity
+
+
 @dataclass(frozen=True)
 class ReviewReport:
     """The ranked review of a scene.
@@ -262,6 +297,14 @@ class ReviewReport:
 
     def top(self, n: int) -> tuple[ReviewEntry, ...]:
         return self.entries[: max(n, 0)]
+
+    def top_objects(self, n: int) -> tuple[ObjectEntries, ...]:
+        """The ``n`` worst failures with one row per object: an object missed in six
+        frames is one row with six frames, not ranks 1 to 6."""
+        groups: dict[tuple, list[ReviewEntry]] = {}
+        for e in self.entries:  # most severe first, so each group's first entry is its worst
+            groups.setdefault(object_key(e), []).append(e)
+        return tuple(ObjectEntries(tuple(g)) for g in groups.values())[: max(n, 0)]
 
     def to_json(self) -> dict:
         return {

@@ -270,3 +270,18 @@ def test_reasons_name_a_ground_truth_instance_by_what_it_is():
     assert describe_instance(x, 3, every) == "static bollard 3"
     assert describe_instance(x, 5, every) == "moving bicyclist 5"
     assert describe_instance(x, 9, every) == "static ground-truth instance 9"
+
+
+def test_an_object_failing_in_several_frames_is_one_row():
+    # car 7 missed in frames 0, 1 and 3; car 7 and car 8 merged into one cluster in frame 2
+    missed = [review_frame(_frame([WALL, CAR7], np.zeros(250), np.zeros(250), index=i), CFG)
+              for i in (0, 1, 3)]  # fmt: skip
+    merged = review_frame(_frame([CAR7, CAR8], np.ones(160), np.ones(160), index=2), CFG)
+    entries = [e for m in missed for e in m] + merged
+    rep = rank(entries, [(i, i + 1, True) for i in range(4)], "s.h5", "l.h5", None, CFG)
+    assert [e.kind for e in rep.entries] == ["missed"] * 3 + ["merged"]
+    (car, merge) = rep.top_objects(10)
+    assert car.frames == (0, 1, 3) and car.first.object_id == 7 and len(car.entries) == 3
+    assert merge.frames == (2,) and merge.first.kind == "merged"
+    assert car.severity == max(e.severity for e in car.entries)
+    assert rep.top_objects(1) == (car,)

@@ -12,8 +12,9 @@ from semanticflow_core.data import SceneWriter, open_scene
 from semanticflow_core.eval.review_scene import review_scene
 from tests.review_sample import sample4
 from workbench.cli import main
+from workbench.review_cmd import frame_runs
 
-HEADER = "| rank | frame | kind | source | id | points | severity | reason |"
+HEADER = "| rank | frames | kind | source | id | points | severity | reason |"
 
 
 @pytest.fixture(scope="module")
@@ -144,3 +145,8 @@ def test_commands_of_prediction_entries_run_the_model_that_made_them(sample, tmp
         assert "--checkpoint 'runs/a b/best.pt'" in by_source["pred"][name]
         assert "--checkpoint" not in by_source["labels"][name]
     assert "--checkpoint 'runs/a b/best.pt'" in out.split("open a frame")[1]
+    # the table's rows: one per object, every entry in exactly one, worst first
+    objects = rep["objects"]
+    assert sorted(i for o in objects for i in o["entries"]) == list(range(len(rep["entries"])))
+    assert [o["entries"][0] for o in objects] == sorted(o["entries"][0] for o in objects)
+    assert frame_runs((2, 4, 5, 6)) == "2, 4–6" and frame_runs((3,)) == "3"
