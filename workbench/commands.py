@@ -180,7 +180,7 @@ def plot(args: argparse.Namespace) -> int:
             ts, n = pair.frame0.timestamp_ns, pair.frame0.num_points
             try:
                 with h5py.File(args.pred, "r") as f:
-                    flow, instance, _ = read_prediction(f, ts, n, args.pred)
+                    flow, instance, _ = read_prediction(f, ts, n, args.pred, args.frame)
                     label = _labels(f[str(ts)], args.pred, ts) if args.instances else None
             except OSError as e:
                 raise InputError(args.pred, f"not a readable predictions file ({e})") from None

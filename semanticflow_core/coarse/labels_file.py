@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from ..data.scene import Scene, SceneWriter
+from ..data.scene import Scene, SceneWriter, frame_where
 from ..errors import InputError
 from .config import CoarseConfig
 from .pipeline import FrameLabels
@@ -107,7 +107,7 @@ class LabelsFile:
     def frame(self, i: int, expected_points: int | None = None) -> FrameLabels:
         with h5py.File(self.path, "r") as f:
             g = f[str(self.timestamps[i])]
-            where = f"{self.path} [frame {self.timestamps[i]}]"
+            where = frame_where(self.path, i % len(self.timestamps), self.timestamps[i])
             try:
                 dufo = g["dufo"][()].astype(np.uint8)
                 cluster = g["cluster"][()].astype(np.int32)

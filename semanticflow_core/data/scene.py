@@ -112,7 +112,8 @@ class Scene:
         """Point count of frame ``i`` from the dataset's shape, without reading it."""
         g = self._group(i)
         if "lidar" not in g:
-            raise InputError(f"{self.path} [frame {self._keys[i]}]", "missing the 'lidar' dataset")
+            where = frame_where(self.path, i % len(self), self._keys[i])
+            raise InputError(where, "missing the 'lidar' dataset")
         return int(g["lidar"].shape[0])
 
     def has_key(self, i: int, key: str) -> bool:
@@ -127,7 +128,7 @@ class Scene:
         """Read and validate frame ``i`` (negative indices count from the end); ``only``
         names the HDF5 keys to read besides ``lidar`` (default: every known key)."""
         g = self._group(i)
-        where = f"{self.path} [frame {self._keys[i]}]"
+        where = frame_where(self.path, i % len(self), self._keys[i])
         if "lidar" not in g:
             raise InputError(where, "missing the 'lidar' dataset")
         values: dict[str, Any] = {}
@@ -167,6 +168,16 @@ class Scene:
         for i in range(self.num_pairs):
             f, nxt = nxt, self.frame(i + 1)
             yield FramePair.from_frames(f, nxt, self.ego_motion(i))
+
+
+def frame_name(index: int | None, timestamp: int | str) -> str:
+    """How errors name a frame: its index (what --frame and --frames take) and timestamp."""
+    return f"frame t={timestamp}" if index is None else f"frame {index}, t={timestamp}"
+
+
+def frame_where(path: str | Path, index: int | None, timestamp: int | str) -> str:
+    """An error's source for a frame of the file ``path``."""
+    return f"{path} [{frame_name(index, timestamp)}]"
 
 
 def scene_files(root: str | Path) -> list[Path]:
@@ -219,7 +230,7 @@ class SceneWriter:
 
     def add(self, frame: Frame, ego_motion: np.ndarray | None = None) -> None:
         """Append ``frame``; ``ego_motion`` is its t -> t+1 transform, if known."""
-        frame.validate(f"{self.path} [frame {frame.timestamp_ns}]")
+        frame.validate(frame_where(self.path, self.count, frame.timestamp_ns))
         data = {
             key: np.asarray(getattr(frame, field), dtype=dtype)
             for key, (field, dtype) in _KEYS.items()

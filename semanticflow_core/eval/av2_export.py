@@ -63,11 +63,11 @@ def export_av2(
             atomic_path(out_zip) as tmp,
             zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z,
         ):
-            for pair in scene.pairs():
+            for i, pair in enumerate(scene.pairs()):
                 f0 = pair.frame0
                 if str(f0.timestamp_ns) not in f:
                     continue
-                flow, _, _ = read_prediction(f, f0.timestamp_ns, f0.num_points, Path(pred_path))
+                flow, _, _ = read_prediction(f, f0.timestamp_ns, f0.num_points, Path(pred_path), i)
                 if masks is not None:
                     mask = _official_mask(
                         masks, log_id, f0.timestamp_ns, f0.num_points, Path(masks_zip)

@@ -24,7 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..data.scene import Scene
+from ..data.scene import Scene, frame_name
 from ..errors import InputError
 from .flow import (
     REGION_PRESETS,
@@ -122,26 +122,31 @@ def _clean(x):
     return None if isinstance(x, float) and math.isnan(x) else x
 
 
-def read_prediction(f: h5py.File, ts: int, n: int, path: Path) -> tuple[np.ndarray, ...]:
+def read_prediction(
+    f: h5py.File, ts: int, n: int, path: Path, index: int | None = None
+) -> tuple[np.ndarray, ...]:
+    """Flow, segment ids and scores of the scene frame ``index`` (timestamp ``ts``, ``n``
+    points) from an open predictions file."""
     key = str(ts)
+    name = frame_name(index, ts)
     if key not in f:
-        raise InputError(path, f"no prediction for frame {ts}")
+        raise InputError(path, f"no prediction for {name}")
     g = f[key]
     seg, conf = ("instance", "instance_score") if "instance" in g else ("label", "label_score")
     try:
         flow = np.asarray(g["flow"][()], np.float32)
         label = np.asarray(g[seg][()], np.int64)
     except KeyError as e:
-        raise InputError(path, f"frame {ts} lacks {e}") from None
+        raise InputError(path, f"{name} lacks {e}") from None
     if flow.shape != (n, 3) or label.shape != (n,):
         raise InputError(
             path,
-            f"frame {ts}: prediction for {len(flow)} points, the scene "
+            f"{name}: prediction for {len(flow)} points, the scene "
             f"frame has {n} (predictions of another scene?)",
         )
     score = np.asarray(g[conf][()], np.float64) if conf in g else np.ones(n)
     if score.shape != (n,):
-        raise InputError(path, f"frame {ts}: {conf} has shape {score.shape}, not ({n},)")
+        raise InputError(path, f"{name}: {conf} has shape {score.shape}, not ({n},)")
     return flow, label, score
 
 
@@ -161,11 +166,11 @@ def evaluate(
     except OSError as e:
         raise InputError(pred_path, f"not a readable HDF5 file ({str(e)[:100]})") from None
     with f:
-        for pair in scene.pairs():
+        for i, pair in enumerate(scene.pairs()):
             f0 = pair.frame0
             if f0.flow is None or pair.ego_motion is None:
                 continue
-            flow, label, score = read_prediction(f, f0.timestamp_ns, f0.num_points, pred_path)
+            flow, label, score = read_prediction(f, f0.timestamp_ns, f0.num_points, pred_path, i)
             m = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)
             ego = pair.ego_flow()
             cat = f0.category if f0.category is not None else np.zeros(f0.num_points, np.uint8)

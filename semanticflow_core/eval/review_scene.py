@@ -20,7 +20,7 @@ import numpy as np
 from ..coarse.config import CoarseConfig
 from ..coarse.labels_file import LabelsFile
 from ..coarse.window import label_frames
-from ..data.scene import Scene
+from ..data.scene import Scene, frame_name
 from ..errors import InputError
 from .evaluate import read_prediction
 from .review import ReviewConfig, ReviewEntry, ReviewReport, rank
@@ -81,7 +81,7 @@ def review_scene(
             f0 = pair.frame0
             flow = label = ego = None
             if pred is not None:
-                flow, label, _ = read_prediction(pred, f0.timestamp_ns, f0.num_points, pred_path)
+                flow, label, _ = read_prediction(pred, f0.timestamp_ns, f0.num_points, pred_path, i)
                 g = pred[str(f0.timestamp_ns)]
                 ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else None
             x = review_inputs(i, pair, lab, flow, label, ego)
@@ -111,11 +111,11 @@ def _open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
             ts = scene.timestamps[i]
             g = f.get(str(ts))
             if not isinstance(g, h5py.Group) or "flow" not in g or "label" not in g:
-                raise InputError(path, f"no prediction (flow and label) for frame {ts}")
+                raise InputError(path, f"no prediction (flow and label) for {frame_name(i, ts)}")
             if g["label"].shape != (scene.num_points(i),):
                 raise InputError(
                     path,
-                    f"frame {ts}: prediction for {g['label'].shape[0]} points, the scene "
+                    f"{frame_name(i, ts)}: prediction for {g['label'].shape[0]} points, the scene "
                     f"frame has {scene.num_points(i)} (predictions of another scene?)",
                 )
     except BaseException:

@@ -103,7 +103,7 @@ def test_user_errors_are_one_line(tmp_path):
     with h5py.File(nan, "w") as f:
         f.create_group("1").create_dataset("lidar", data=np.full((3, 3), np.nan, np.float32))
         f.create_group("2").create_dataset("lidar", data=np.zeros((3, 3), np.float32))
-    _one_line_error(run("info", nan), "nan.h5 [frame 1]", "NaN")
+    _one_line_error(run("info", nan), "nan.h5 [frame 0, t=1]", "NaN")
     one = write_toy_scene(tmp_path / "one.h5", frames=1)
     _one_line_error(run("plot", one, "--frame", "1", "--out", tmp_path / "x.png"), "0..0")
     assert not (tmp_path / "x.png").exists()

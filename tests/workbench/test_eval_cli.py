@@ -80,7 +80,8 @@ def test_eval_bad_input(sim_scene, tmp_path):
             {"flow": np.zeros((5, 3), np.float32), "label": np.zeros(5, np.int32)},
         )
     _one_line_error(
-        run("eval", tmp_path / "short.h5", "--gt", sim_scene), "prediction for 5 points"
+        run("eval", tmp_path / "short.h5", "--gt", sim_scene),
+        f"frame 0, t={scene.timestamps[0]}: prediction for 5 points",
     )
 
 

@@ -82,7 +82,7 @@ def test_label_a_scene_with_nan_points(tmp_path):
             pts = np.random.default_rng(0).uniform(-10, 10, (100, 3)).astype(np.float32)
             pts[5] = np.nan
             f.create_group(ts).create_dataset("lidar", data=pts)
-    _one_line_error(run("label", path), "nan.h5 [frame 1]", "NaN")
+    _one_line_error(run("label", path), "nan.h5 [frame 0, t=1]", "NaN")
     assert not (tmp_path / "nan.labels.h5").exists()
 
 

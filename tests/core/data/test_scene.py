@@ -137,7 +137,7 @@ def test_bad_frames_name_file_and_frame(tmp_path):
     nan = np.zeros((4, 3), np.float32)
     nan[1] = np.nan
     cases = {
-        "nan": ({"10": {"lidar": nan}}, r"nan.h5 \[frame 10\]: 1 points have NaN"),
+        "nan": ({"10": {"lidar": nan}}, r"nan.h5 \[frame 0, t=10\]: 1 points have NaN"),
         "empty": ({"10": {"lidar": np.zeros((0, 3), np.float32)}}, "empty frame"),
         "length": (
             {"10": {"lidar": np.zeros((4, 3)), "flow_is_valid": np.ones(3, bool)}},
