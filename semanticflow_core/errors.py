@@ -17,3 +17,8 @@ class InputError(ValueError):
         self.source = str(source) if source is not None else None
         self.problem = problem
         super().__init__(f"{self.source}: {problem}" if self.source else problem)
+
+    def __reduce__(self):
+        # Pickled as (source, problem), so one raised in a worker process (label --jobs,
+        # DataLoader workers) reaches the CLI as itself, not as a BrokenProcessPool.
+        return (type(self), (self.source, self.problem))

@@ -101,8 +101,11 @@ def run(args: argparse.Namespace) -> int:
         ctx = multiprocessing.get_context("spawn")  # open3d and torch dislike fork
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
             futures = [pool.submit(label_one, s, o, cfg, args.force, False) for s, o in jobs]
-            for fut in tqdm(as_completed(futures), total=len(futures), desc="scenes", leave=False):
-                results.append(fut.result())
+            # The bar is closed (and its line cleared) before an error reaches the user.
+            with tqdm(total=len(futures), desc="scenes", leave=False) as bar:
+                for fut in as_completed(futures):
+                    results.append(fut.result())
+                    bar.update(1)
     for status, path, seconds in sorted(results, key=lambda r: str(r[1])):
         note = "nothing to do" if status == "up to date" else _fmt_seconds(seconds)
         print(f"{status}: {path} (config {cfg.digest()}) {note}")

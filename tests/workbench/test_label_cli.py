@@ -97,3 +97,37 @@ def test_a_sidecar_caught_by_a_glob_is_refused_before_any_work(sim_scene, tmp_pa
     res = run("label", scene, sidecar, other, "--jobs", "2")
     _one_line_error(res, str(sidecar), "'semanticflow-coarse-labels' file, not a scene")
     assert not (tmp_path / "scene_001.labels.h5").exists()  # refused before any labelling
+
+
+def test_a_bad_scene_in_a_parallel_run_is_one_line_not_a_broken_pool(sim_scene, tmp_path):
+    import pickle
+    import subprocess
+    import sys
+
+    import h5py
+    import numpy as np
+
+    from semanticflow_core.errors import InputError
+
+    e = pickle.loads(pickle.dumps(InputError("s.h5", "bad")))  # how a worker hands it back
+    assert (e.source, e.problem, str(e)) == ("s.h5", "bad", "s.h5: bad")
+    good, bad = tmp_path / "good.h5", tmp_path / "bad.h5"
+    shutil.copy(sim_scene, good)
+    shutil.copy(sim_scene, bad)
+    with h5py.File(bad, "a") as f:  # a NaN in the last frame: found only while labelling
+        g = f[sorted(f.keys(), key=int)[-1]]
+        pts = g["lidar"][()]
+        pts[3] = np.nan
+        del g["lidar"]
+        g["lidar"] = pts
+    argv = [sys.executable, "-m", "workbench.cli", "label", str(good), str(bad), "--jobs", "2"]
+    res = subprocess.run(argv, capture_output=True)  # bytes: text mode turns \r into \n
+    err = res.stderr.decode()
+    assert res.returncode == 2 and "Traceback" not in err
+    # what a terminal shows: each line as its last carriage return leaves it
+    shown = [seg.split("\r")[-1] for seg in err.split("\n")]
+    lines = [s for s in shown if s.strip()]
+    assert len(lines) == 1, repr(err)  # the bar was cleared: the error stands alone
+    line = lines[0]
+    assert line.startswith("semanticflow: error: ") and "bad.h5 [frame" in line, line
+    assert not (tmp_path / "bad.labels.h5").exists()
