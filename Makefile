@@ -50,21 +50,21 @@ bench-learning: $(STAMP)
 sample-logs: $(STAMP)
 	$(BIN)/semanticflow simulate sample_logs --scenes 2 --frames 8 --seed 7
 
-# Retrains the shipped checkpoints/tiny.pt: 48 simulated scenes of 8 frames with the
-# default street and sensor (training seeds, family 11000), pseudo-labelled, then 2500
-# self-supervised steps of the tiny network (with its cost volume) validated every 250 on 3 scenes of family
-# 12000, the best validation checkpoint exported (about 45 minutes on 2 CPU cores, after
-# about 6 minutes of pseudo-labels). Interrupted? Run it again: simulation, labels and
-# training resume.
-TRAIN_DATA := runs/learning/train_11000_48x8
+# Retrains the shipped checkpoints/tiny.pt: 64 simulated scenes of 8 frames with the
+# default street and sensor (training seeds, family 11000), pseudo-labelled, then 4500
+# self-supervised steps of the tiny network (with its cost volume) validated every 250 on
+# 3 scenes of family 12000, the best validation checkpoint exported (about 78 minutes of
+# training on 2 CPU cores, after about 8 minutes of pseudo-labels). Interrupted? Run it
+# again: simulation, labels and training resume.
+TRAIN_DATA := runs/learning/train_11000_64x8
 VAL_DATA := runs/learning/val_12000_3x8
 checkpoint: $(STAMP)
-	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 48 --frames 8 --seed 11000
+	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
 	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_???.h5
 	if [ -f runs/tiny_shipped/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --val $(VAL_DATA) --preset tiny \
-	  --steps 2500 --out runs/tiny_shipped $$R
+	  --steps 4500 --out runs/tiny_shipped $$R
 	$(BIN)/semanticflow export-checkpoint runs/tiny_shipped/best.pt checkpoints/tiny.pt
 
 # The recipe of the shipped-model issue (docs/model.md, "The recipe"), into

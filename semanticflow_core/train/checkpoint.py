@@ -35,8 +35,7 @@ def save_checkpoint(
         "model": model.state_dict(),
         "optimizer": None if optimizer is None else optimizer.state_dict(),
     }
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
+    _save(state, path)
 
 
 def load_checkpoint(path: str | Path, preset: str | None = None) -> dict[str, Any]:
@@ -84,6 +83,12 @@ def export_checkpoint(src: str | Path, dst: str | Path) -> Path:
     state = load_checkpoint(src)
     state["optimizer"] = None
     dst = Path(dst)
-    with atomic_path(dst) as tmp:
-        torch.save(state, tmp)
+    _save(state, dst)
     return dst
+
+
+def _save(state: dict, path: Path) -> None:
+    # Through a file object: given a path, torch names the zip's records after the file,
+    # here the random temporary name, so the same weights never gave the same bytes.
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        torch.save(state, fh)

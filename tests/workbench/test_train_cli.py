@@ -108,6 +108,10 @@ def test_demo_table_scores_the_model_beside_ego_motion(trained, tmp_path):
 
     res = run("export-checkpoint", trained / "run" / "last.pt", tmp_path / "small.pt")
     assert res.returncode == 0, res.stderr
+    # the same weights give the same bytes, whatever the file is called (make checkpoint
+    # is checked by comparing bytes)
+    assert run("export-checkpoint", trained / "run" / "last.pt", tmp_path / "b.pt").returncode == 0
+    assert (tmp_path / "b.pt").read_bytes() == (tmp_path / "small.pt").read_bytes()
     text = flow_table(trained / "scene.h5", tmp_path / "small.pt")
     assert "| SemanticFlow tiny (step 2) |" in text and "| ego motion only |" in text
     # Ego-only flow from the true poses is exact for static points and wrong for moving ones.
