@@ -16,17 +16,25 @@ from semanticflow_core.errors import InputError
 
 
 class _Bar:
-    """tqdm as a ``progress(done, total)`` callback for the core."""
+    """tqdm as a ``progress(done, total)`` callback for the core. A count that starts
+    again at 1 opens a new bar, named after the next of ``stages`` when given (the coarse
+    stage counts the frames once per pass)."""
 
-    def __init__(self, desc: str):
+    def __init__(self, desc: str, stages: tuple[str, ...] = ()):
         self.bar: tqdm | None = None
         self.desc = desc
+        self.stages = stages
+        self.opened = 0
 
     def __call__(self, done: int, total: int) -> None:
         if self.bar is None or self.bar.total != total or done == 1:
             if self.bar is not None:
                 self.bar.close()
-            self.bar = tqdm(total=total, desc=self.desc, unit="frame", leave=False)
+            desc = self.desc
+            if self.stages:
+                desc += f" ({self.stages[min(self.opened, len(self.stages) - 1)]})"
+            self.bar = tqdm(total=total, desc=desc, unit="frame", leave=False)
+            self.opened += 1
         self.bar.update(done - self.bar.n)
 
     def close(self) -> None:

@@ -72,7 +72,8 @@ def label_one(
     with open_scene(scene_path) as scene:
         if not force and up_to_date(out, scene, cfg):
             return "up to date", out, {}
-        bar = _Bar(f"label {scene_path.name}") if show_progress else None
+        passes = ("pass 1/2", "pass 2/2")
+        bar = _Bar(f"label {scene_path.name}", passes) if show_progress else None
         try:
             seconds = write_labels(out, scene, label_scene(scene, cfg, progress=bar), cfg)
         finally:

@@ -89,9 +89,11 @@ def label_scene(
     trace: Trace | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Iterator[FrameLabels]:
-    """Yield the coarse labels of every frame of ``scene`` in order."""
+    """Yield the coarse labels of every frame of ``scene`` in order.
+
+    ``progress(done, n)`` is called after each frame of each of the two passes, so it
+    counts 1..n twice (pass 1: ego motion and DUFOMap; pass 2: ψ, clusters, consensus)."""
     n = len(scene)
-    total = 2 * n
     # -- pass 1: initial ego motion, world poses, DUFOMap integration ----------------------
     dufo = DufoMap(cfg.dynamic)
     has_poses = all(scene.has_key(i, "pose") for i in range(n))
@@ -123,7 +125,7 @@ def label_scene(
             pass1[k] += v
         prev = (f, g)
         if progress:
-            progress(i + 1, total)
+            progress(i + 1, n)
     c = _Clock()
     dufo.propagate()
     c.lap("dufomap")
@@ -164,7 +166,7 @@ def label_scene(
             yield _finish(window, i - 1, init, has_poses, cfg, trace)
             window.pop(i - 2, None)
         if progress:
-            progress(n + i + 1, total)
+            progress(i + 1, n)
     yield _finish(window, n - 1, init, has_poses, cfg, trace)
 
 

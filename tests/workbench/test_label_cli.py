@@ -131,3 +131,24 @@ def test_a_bad_scene_in_a_parallel_run_is_one_line_not_a_broken_pool(sim_scene, 
     line = lines[0]
     assert line.startswith("semanticflow: error: ") and "bad.h5 [frame" in line, line
     assert not (tmp_path / "bad.labels.h5").exists()
+
+
+def test_the_progress_bar_counts_frames_once_per_pass(sim_scene, tmp_path):
+    import subprocess
+    import sys
+
+    from semanticflow_core.coarse.config import CoarseConfig
+    from semanticflow_core.coarse.pipeline import label_scene
+
+    with open_scene(sim_scene) as s:
+        n = len(s)
+        calls = []
+        list(label_scene(s, CoarseConfig(), progress=lambda d, t: calls.append((d, t))))
+    assert calls == [(i, n) for i in range(1, n + 1)] * 2  # not 1..2n against 2n
+    scene = tmp_path / "s.h5"
+    shutil.copy(sim_scene, scene)
+    res = subprocess.run([sys.executable, "-m", "workbench.cli", "label", str(scene)],
+                         capture_output=True)  # fmt: skip
+    err = res.stderr.decode()
+    assert res.returncode == 0 and "(pass 2/2)" in err and f"{n}/{n}" in err
+    assert f"/{2 * n} " not in err
