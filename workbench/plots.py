@@ -227,7 +227,7 @@ def instances_png(
         ("mask argmax l̂ (slots > 0)", label),
         ("instances (p_fg > 0.5, grouped by distance and flow)", instance),
     ]
-    if pair is not None and f.flow is not None and pair.ego_motion is not None:
+    if f.flow is not None and pair.ego_motion is not None:
         panels.insert(0, ("true moving objects", dynamic_objects(pair)))
     fig, axes = plt.subplots(1, len(panels), figsize=(8 * len(panels), 8), dpi=90)
     cmap = plt.get_cmap("tab20")

@@ -66,13 +66,17 @@ def pred_checkpoint(pred: Path | str | None) -> str | None:
     return None if ck is None else str(ck.decode() if isinstance(ck, bytes) else ck)
 
 
+def _inputs(labels: Path | str | None, checkpoint: str | None) -> list[str]:
+    """The flags both viewers take for the labels file and the model."""
+    lab = ["--labels", str(labels)] if labels is not None else []
+    return lab + (["--checkpoint", checkpoint] if checkpoint else [])
+
+
 def log_args(
     scene: Path | str, frame: int, labels: Path | str | None, checkpoint: str | None = None
 ) -> list[str]:
     """``semanticflow log``'s arguments for one frame (after the program name)."""
-    lab = ["--labels", str(labels)] if labels is not None else []
-    ck = ["--checkpoint", checkpoint] if checkpoint else []
-    return ["log", str(scene), "--frames", f"{frame}:{frame + 1}", *lab, *ck]
+    return ["log", str(scene), "--frames", f"{frame}:{frame + 1}", *_inputs(labels, checkpoint)]
 
 
 def open_commands(
@@ -80,20 +84,18 @@ def open_commands(
 ) -> dict[str, str]:
     """The commands that open ``frame``: its Rerun recording and the Viser viewer; with
     ``checkpoint`` (an entry about predictions) both run that model, so they show it."""
-    lab = ["--labels", str(labels)] if labels is not None else []
-    ck = ["--checkpoint", checkpoint] if checkpoint else []
     log = ["semanticflow", *log_args(scene, frame, labels, checkpoint)]
-    view = ["semanticflow", "view", str(scene), "--frame", str(frame), *lab, *ck]
+    view = ["semanticflow", "view", str(scene), "--frame", str(frame)]
+    view += _inputs(labels, checkpoint)
     return {
         "rerun": shlex.join([*log, "--save", f"review_frame_{frame}.rrd"]),
         "viser": shlex.join(view),
     }
 
 
-def entry_checkpoint(e, checkpoint: str | None) -> str | None:
+def entry_checkpoint(e: ReviewEntry, checkpoint: str | None) -> str | None:
     """``checkpoint`` for an entry about the predictions, None for one about the labels."""
-    source = e["source"] if isinstance(e, dict) else e.source
-    return checkpoint if source != "labels" else None
+    return checkpoint if e.source != "labels" else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -122,10 +124,8 @@ def report_json(rep: ReviewReport, labels: Path | None, checkpoint: str | None =
     """The core report's JSON, each entry and frame with the commands that open it
     (with ``checkpoint``, the model behind the predictions, where they are reviewed)."""
     out = rep.to_json()
-    for row in out["entries"]:
-        row["commands"] = open_commands(
-            rep.scene, row["frame"], labels, entry_checkpoint(row, checkpoint)
-        )
+    for row, e in zip(out["entries"], rep.entries, strict=True):
+        row["commands"] = open_commands(rep.scene, e.frame, labels, entry_checkpoint(e, checkpoint))
     for row in out["frames"]:
         row["commands"] = open_commands(rep.scene, row["frame"], labels, checkpoint)
     index = {id(e): i for i, e in enumerate(rep.entries)}

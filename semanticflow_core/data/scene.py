@@ -110,14 +110,20 @@ class Scene:
 
     def num_points(self, i: int) -> int:
         """Point count of frame ``i`` from the dataset's shape, without reading it."""
-        g = self._group(i)
-        if "lidar" not in g:
-            where = frame_where(self.path, i % len(self), self._keys[i])
-            raise InputError(where, "missing the 'lidar' dataset")
-        return int(g["lidar"].shape[0])
+        return int(self._lidar_group(i)["lidar"].shape[0])
 
     def has_key(self, i: int, key: str) -> bool:
         return key in self._group(i)
+
+    def _where(self, i: int) -> str:
+        return frame_where(self.path, i % len(self), self._keys[i])
+
+    def _lidar_group(self, i: int) -> h5py.Group:
+        """Frame ``i``'s group, which must hold the points."""
+        g = self._group(i)
+        if "lidar" not in g:
+            raise InputError(self._where(i), "missing the 'lidar' dataset")
+        return g
 
     def _group(self, i: int) -> h5py.Group:
         if not -len(self) <= i < len(self):
@@ -127,10 +133,8 @@ class Scene:
     def frame(self, i: int, only: tuple[str, ...] | None = None) -> Frame:
         """Read and validate frame ``i`` (negative indices count from the end); ``only``
         names the HDF5 keys to read besides ``lidar`` (default: every known key)."""
-        g = self._group(i)
-        where = frame_where(self.path, i % len(self), self._keys[i])
-        if "lidar" not in g:
-            raise InputError(where, "missing the 'lidar' dataset")
+        g = self._lidar_group(i)
+        where = self._where(i)
         values: dict[str, Any] = {}
         for key, (field, dtype) in _KEYS.items():
             if only is not None and key != "lidar" and key not in only:

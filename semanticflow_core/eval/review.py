@@ -246,8 +246,8 @@ def object_key(e: ReviewEntry) -> tuple:
     frame to frame; cluster and predicted ids do not), else the entry alone."""
     gt = e.details.get("gt_instance", e.object_id) if e.kind in GT_KINDS else 0
     if e.kind == "merged" or not gt:
-        return (e.kind, e.source, "frame", e.frame, e.object_id, e.timestamp_ns, e.points)
-    return (e.kind, e.source, "gt", int(gt))
+        return ("entry", id(e))
+    return (e.kind, e.source, int(gt))
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,8 @@ from .. import __version__
 from ..atomic import atomic_path
 from ..errors import InputError
 from ..model.network import SemanticFlowNet
-from .config import PRESETS, TrainConfig
+from .config import TrainConfig
+from .config import preset as preset_config
 
 FORMAT = "semanticflow-checkpoint"
 FORMAT_VERSION = 1
@@ -41,8 +42,8 @@ def save_checkpoint(
 def load_checkpoint(path: str | Path, preset: str | None = None) -> dict[str, Any]:
     """Read and check a checkpoint; ``preset`` (when given) must match the one it holds."""
     path = Path(path)
-    if preset is not None and preset not in PRESETS:  # say so before reading anything
-        raise InputError("--preset", f"unknown preset {preset!r}; one of {', '.join(PRESETS)}")
+    if preset is not None:
+        preset_config(preset)  # an unknown name is refused before anything is read
     if path.is_dir():
         inside = "; best.pt is in it" if (path / "best.pt").is_file() else ""
         raise InputError(path, f"a folder, not a checkpoint file (a .pt){inside}")
