@@ -24,6 +24,12 @@ def add_parsers(sub) -> None:
     t.add_argument("--out", type=Path, required=True, help="run folder")
     t.add_argument("--steps", type=int, help="override the preset's number of steps")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
+    t.add_argument(
+        "--init",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="start from these network weights (fine-tuning; the network must match)",
+    )
     t.add_argument("--device", help="cpu, cuda, cuda:1 ... (default: cuda when present)")
     t.add_argument(
         "--val",
@@ -84,6 +90,8 @@ def _config(args: argparse.Namespace) -> TrainConfig:
         cfg = preset(args.preset)
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, steps=args.steps)
+    if getattr(args, "init", None) is not None:
+        cfg = dataclasses.replace(cfg, init=str(args.init))
     if getattr(args, "val_every", None) is not None:
         cfg = dataclasses.replace(cfg, val_every=args.val_every)
     elif getattr(args, "val", None) is not None and not cfg.val_every:
@@ -99,9 +107,12 @@ def train(args: argparse.Namespace) -> int:
     cfg = _config(args)
     quiet = int(os.environ.get("RANK", "0")) != 0
     live = None if quiet or args.rerun is None else _live_view(args, cfg)
-    bar = None if quiet else tqdm(total=cfg.steps, desc=f"train {cfg.preset}", unit="step")
+    bar = None  # opened at the first step: a run refused before it prints only its error
 
     def progress(step: int, total: int, logs: dict) -> None:
+        nonlocal bar
+        if bar is None and not quiet:
+            bar = tqdm(total=total, initial=step - 1, desc=f"train {cfg.preset}", unit="step")
         if bar is not None:
             bar.n = step
             bar.set_postfix(

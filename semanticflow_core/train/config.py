@@ -32,6 +32,12 @@ class TrainConfig(Config):
         "supervised EPE: three_way (BS, FS, FD each averaged, then summed), dynamic "
         "(static, dynamic), or mean (one mean, where background points dominate)",
     )
+    init: str = param(
+        "",
+        "a checkpoint whose network weights start the run (fine-tuning, e.g. the supervised "
+        "upper bound from the self-supervised weights); its network config must be this "
+        "one's. Empty: random weights from seed",
+    )
     steps: int = param(300, "optimizer steps", lo=1, hi=10**8)
     batch_size: int = param(2, "frame pairs per step (per process under DDP)", lo=1, hi=256)
     lr: float = param(2e-3, "Adam learning rate (peak, after the warm-up)", lo=1e-7, hi=1.0)

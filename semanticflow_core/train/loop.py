@@ -129,6 +129,8 @@ def train(
         start = state["step"]
     elif last.exists():
         raise InputError(run_dir, "already holds a run; use --resume or another --out")
+    # Read before the labels and the cache are built, so a bad --init fails at once.
+    init = initial_weights(cfg) if cfg.init and not resume else None
 
     scenes = scene_files(Path(data))
     val_scenes = scene_files(Path(val_data)) if val_data is not None and cfg.val_every else []
@@ -158,6 +160,8 @@ def train(
     if resume:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
+    elif init is not None:
+        model.load_state_dict(init)
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     if rank == 0:
         with atomic_path(cfg_path) as tmp:
@@ -253,6 +257,15 @@ def train(
     if world > 1:
         dist.destroy_process_group()
     return TrainResult(cfg.steps, loss_value, run_dir, identical)
+
+
+def initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor]:
+    """The weights of ``cfg.init``, refused unless its network is ``cfg.model``."""
+    state = load_checkpoint(cfg.init)
+    theirs = TrainConfig.from_dict(state["config"], source=cfg.init).model
+    if theirs != cfg.model:
+        raise InputError(cfg.init, "its network is not the one this run trains (--init)")
+    return state["model"]
 
 
 def _truncate_metrics(path: Path, step: int) -> None:

@@ -76,6 +76,16 @@ def test_infer_refuses_other_presets_and_bad_files(trained, tmp_path):
     assert not (tmp_path / "p.h5").exists()
 
 
+def test_train_init_names_a_missing_checkpoint_before_any_work(trained, tmp_path):
+    out = tmp_path / "run"
+    res = run(
+        "train", "--data", trained / "scene.h5", "--config", trained / "cfg.json",
+        "--out", out, "--init", tmp_path / "none.pt",
+    )  # fmt: skip
+    _one_line_error(res, "none.pt: no such checkpoint")
+    assert not (out / "last.pt").exists() and not (out / "labels").exists()
+
+
 def test_two_processes_with_gloo_end_with_identical_weights(trained, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [

@@ -118,6 +118,29 @@ def test_supervised_mode(data, tmp_path):
     assert set(line) >= {"epe", "mask_ce"} and res.final_loss > 0
 
 
+def test_init_starts_from_another_runs_weights(data, tmp_path):
+    # The supervised upper bound started from self-supervised weights: with a learning
+    # rate too small to move them, the run ends where the init was, and a run without
+    # init (another seed's random weights) does not.
+    first = tmp_path / "self"
+    _run(dataclasses.replace(FAST, steps=1, seed=3), data, first)
+    sup = dataclasses.replace(
+        FAST, preset="tiny_sup", supervised=True, steps=1, lr=1e-7, warmup_steps=0
+    )
+    _run(dataclasses.replace(sup, init=str(first / "last.pt")), data, tmp_path / "a")
+    _run(sup, data, tmp_path / "b")
+    start = load_checkpoint(first / "last.pt")["model"]
+    a = load_checkpoint(tmp_path / "a" / "last.pt")["model"]
+    b = load_checkpoint(tmp_path / "b" / "last.pt")["model"]
+    gap = max((a[k].float() - start[k].float()).abs().max().item() for k in start)
+    assert gap < 1e-5
+    assert max((b[k].float() - start[k].float()).abs().max().item() for k in start) > 0.01
+    other = dataclasses.replace(FAST, model=dataclasses.replace(FAST.model, hidden_dim=8))
+    with pytest.raises(InputError, match="its network is not the one"):
+        _run(dataclasses.replace(other, init=str(first / "last.pt")), data, tmp_path / "c")
+    assert not (tmp_path / "c" / "labels").exists()  # refused before any work
+
+
 def test_data_order_is_a_function_of_seed_and_position():
     order = [sample_index(7, g, 5) for g in range(10)]
     assert sorted(order[:5]) == [0, 1, 2, 3, 4] and sorted(order[5:]) == [0, 1, 2, 3, 4]
