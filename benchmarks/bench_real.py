@@ -38,12 +38,12 @@ def main() -> None:
         raise SystemExit(f"bench_real: the shared data is absent ({SHARED})")
 
     from semanticflow_core.baselines.icp_flow import icp_flow
+    from semanticflow_core.bench.run import run_bench
     from semanticflow_core.coarse.config import GroundConfig
     from semanticflow_core.coarse.ground import ground_mask
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.av2 import convert_av2
     from semanticflow_core.data.kitti import convert_kitti
-    from semanticflow_core.eval.bench import run_bench
     from semanticflow_core.model.infer import predict_pair, refined_flow
     from semanticflow_core.model.refine import RefineConfig
     from semanticflow_core.train.checkpoint import load_model

@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 import typing
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -89,6 +90,34 @@ class Config:
                 value = tuple(value)
             kwargs[key] = value
         return cls(**kwargs)
+
+    @classmethod
+    def load(cls: type[C], path: str | Path) -> C:
+        """A config from a JSON file (any subset of fields), errors naming the file."""
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(path, "no such file")
+        try:
+            data = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(path, f"not valid JSON ({e})") from None
+        if not isinstance(data, dict):
+            raise InputError(path, "expected a JSON object of config fields")
+        try:
+            return cls.from_dict(data, source=str(path))
+        except InputError as e:
+            if e.source == str(path):
+                raise
+            raise InputError(path, str(e)) from None
+        except TypeError as e:
+            raise InputError(path, f"bad config value ({e})") from None
+
+    def save(self, path: str | Path) -> None:
+        """The resolved config as sorted JSON, written atomically (:meth:`load` reads it)."""
+        from .atomic import atomic_path
+
+        with atomic_path(Path(path)) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
 
     def digest(self) -> str:
         """Short stable hash of the resolved config (sorted-key JSON, SHA-256)."""

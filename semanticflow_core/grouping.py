@@ -1,5 +1,5 @@
 """Grouping points into instances by distance and flow: the one grouping that inference
-(:mod:`.model.instances`) and L_Rigid's masks (:mod:`.losses.total`) share."""
+(:mod:`.model.instances`) and L_Rigid's masks (:mod:`.losses.terms`) share."""
 
 from __future__ import annotations
 

@@ -4,7 +4,6 @@ and every validation metric against steps, one column per run."""
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -79,21 +78,3 @@ def curves_png(runs: list[Path], out: Path, window: int = 50) -> None:
     with atomic_path(out) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-
-
-def add_parser(sub) -> None:
-    c = sub.add_parser("curves", help="draw training runs' learning curves into a PNG")
-    c.add_argument("runs", type=Path, nargs="+", help="run folders (with metrics.jsonl)")
-    c.add_argument("--out", type=Path, required=True, help="output .png")
-    c.add_argument("--smooth", type=int, default=50, help="moving-average window (steps)")
-    c.set_defaults(func=curves, outputs=("out",))
-
-
-def curves(args: argparse.Namespace) -> int:
-    if args.smooth < 1:
-        raise InputError("--smooth", f"must be at least 1, got {args.smooth}")
-    for r in args.runs:
-        read_metrics(r)  # fail before drawing anything
-    curves_png(args.runs, args.out, args.smooth)
-    print(f"wrote {args.out}")
-    return 0

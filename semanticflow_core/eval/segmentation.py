@@ -23,7 +23,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..errors import InputError
 
@@ -267,5 +266,7 @@ def mean_iou(pred: np.ndarray, gt: np.ndarray, min_gt_points: int = 50) -> float
         return float("nan")
     if len(p_ids) == 0:
         return 0.0
+    from scipy.optimize import linear_sum_assignment  # here: scipy slows every import
+
     rows, cols = linear_sum_assignment(iou, maximize=True)
     return float(iou[rows, cols].sum() / len(g_ids))

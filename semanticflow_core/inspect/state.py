@@ -29,7 +29,8 @@ from ..eval.flow import (
 )
 from ..eval.objects import dynamic_objects
 from ..eval.segmentation import binary_counts
-from ..losses.total import LossConfig, LossInputs, loss_terms, trace_terms
+from ..losses.config import LossConfig
+from ..losses.terms import LossInputs, loss_terms, trace_terms
 from ..model.infer import Prediction, predict_pair
 from ..model.network import SemanticFlowNet
 from ..trace import Trace

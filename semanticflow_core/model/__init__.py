@@ -1,6 +1,22 @@
-"""SemanticFlow's network in pure PyTorch (CPU or GPU, no compiled extensions)."""
+"""SemanticFlow's network in pure PyTorch (CPU or GPU, no compiled extensions).
 
-from .config import MODEL_PRESETS, ModelConfig
-from .network import ModelBatch, ModelOutput, SemanticFlowNet
+The names are imported on first use, so reading :mod:`.config` does not import torch.
+"""
 
-__all__ = ["MODEL_PRESETS", "ModelBatch", "ModelConfig", "ModelOutput", "SemanticFlowNet"]
+import importlib
+
+_WHERE = {
+    "MODEL_PRESETS": ".config",
+    "ModelConfig": ".config",
+    "ModelBatch": ".network",
+    "ModelOutput": ".network",
+    "SemanticFlowNet": ".network",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_WHERE[name], __name__), name)

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 from ..coarse.config import CoarseConfig
 from ..config import Config, param
-from ..data.dataset import PairDatasetConfig
+from ..data.crop import PairDatasetConfig
 from ..errors import InputError
-from ..losses.total import PRESETS as LOSS_PRESETS
-from ..losses.total import LossConfig
+from ..losses.config import PRESETS as LOSS_PRESETS
+from ..losses.config import LossConfig
 from ..model.config import MODEL_PRESETS, ModelConfig
 
 

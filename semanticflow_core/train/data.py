@@ -19,7 +19,7 @@ from ..errors import InputError
 from ..geometry import transform_points
 from ..losses.neighbourhoods import SmcGraph
 from ..losses.seflow import cluster_targets
-from ..losses.total import LossInputs, smc_graph_for
+from ..losses.terms import LossInputs, smc_graph_for
 from ..model.network import ModelBatch
 from .config import TrainConfig
 from .pair_cache import entry_path, load_sample

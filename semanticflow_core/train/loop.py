@@ -30,7 +30,7 @@ import torch.distributed as dist
 from ..atomic import atomic_path
 from ..data.scene import scene_files
 from ..errors import InputError
-from ..losses.total import loss_terms, total
+from ..losses.terms import loss_terms, total
 from ..model.network import SemanticFlowNet
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import TrainConfig
@@ -164,8 +164,7 @@ def train(
         model.load_state_dict(init)
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     if rank == 0:
-        with atomic_path(cfg_path) as tmp:
-            tmp.write_text(json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n")
+        cfg.save(cfg_path)
         _truncate_metrics(run_dir / "metrics.jsonl", start)
 
     loss_value = float("nan")

@@ -1,6 +1,6 @@
 """Validation during training: the model scored on held-out scenes with ground truth.
 
-The scores are :func:`~..eval.bench.run_bench`'s for ``semanticflow``, so what model
+The scores are :func:`~..bench.run.run_bench`'s for ``semanticflow``, so what model
 selection sees is what ``semanticflow bench`` reports: the 3-way EPE and its parts, the
 dynamic IoU, and the moving-object PQ and F1.
 """
@@ -24,7 +24,7 @@ def validate(
 ) -> dict[str, float]:
     """``val/<key>`` scores of ``model`` on the first ``cfg.val_pairs`` pairs (0 = all) of
     every scene in ``scenes``. The model is left in the mode it was in."""
-    from ..eval.bench import run_bench
+    from ..bench.run import run_bench
 
     was = model.training
     model.eval()

@@ -1,3 +1,4 @@
+import json
 from dataclasses import dataclass
 
 import pytest
@@ -55,3 +56,20 @@ def test_wrong_types_are_refused_by_name():
     with pytest.raises(InputError, match="must have 2 values, got 3"):
         SimConfig.from_dict({"world": {"car_speed_mps": [1, 2, 3]}})
     assert Toy(eps=1).eps == 1  # an int is a fine float
+
+
+def test_load_reads_what_save_wrote_and_names_the_file(tmp_path):
+    from semanticflow_core.coarse.config import PRESETS, CoarseConfig
+
+    path = tmp_path / "c.json"
+    PRESETS["seflow"].save(path)
+    assert CoarseConfig.load(path) == PRESETS["seflow"]
+    assert json.loads(path.read_text()) == PRESETS["seflow"].to_dict()
+    path.write_text('{"ground": {"nope": 1}}')
+    with pytest.raises(InputError, match="c.json: unknown GroundConfig keys: nope"):
+        CoarseConfig.load(path)
+    path.write_text("[1, 2]")
+    with pytest.raises(InputError, match="expected a JSON object"):
+        CoarseConfig.load(path)
+    with pytest.raises(InputError, match="missing.json: no such file"):
+        CoarseConfig.load(tmp_path / "missing.json")

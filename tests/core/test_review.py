@@ -11,11 +11,11 @@ from semanticflow_core.coarse.pipeline import FrameLabels
 from semanticflow_core.data import Frame, FramePair, SceneWriter, open_scene
 from semanticflow_core.errors import InputError
 from semanticflow_core.eval.objects import dynamic_objects
-from semanticflow_core.eval.review import GT_KINDS, ReviewConfig, rank, severity
-from semanticflow_core.eval.review_frame import connected_segments, review_inputs
-from semanticflow_core.eval.review_kinds import review_frame
-from semanticflow_core.eval.review_scene import review_scene
 from semanticflow_core.eval.segmentation import binary_counts, iou_matrix
+from semanticflow_core.review.frame import connected_segments, review_inputs
+from semanticflow_core.review.kinds import review_frame
+from semanticflow_core.review.report import GT_KINDS, ReviewConfig, rank, severity
+from semanticflow_core.review.scene import review_scene
 from tests.conftest import toy_frame
 from tests.review_sample import sample4
 
@@ -254,7 +254,7 @@ def test_real_perfect_and_ego_only_predictions(real):
 
 def test_reasons_name_a_ground_truth_instance_by_what_it_is():
     from semanticflow_core.categories import INDEX
-    from semanticflow_core.eval.review_frame import ReviewFrame, describe_instance
+    from semanticflow_core.review.frame import ReviewFrame, describe_instance
 
     inst = np.array([70, 70, 70, 12, 12, 3, 5, 5, 9])
     names = ["REGULAR_VEHICLE"] * 3 + ["PEDESTRIAN"] * 2 + ["BOLLARD"] + ["BICYCLIST"] * 2

@@ -53,7 +53,7 @@ def test_an_output_that_is_a_folder_is_refused_before_any_work(
     out = tmp_path / "existing"
     out.mkdir()
     # the handler must not even start: a computation that runs would fail this test
-    monkeypatch.setattr("workbench.commands.plot", lambda a: pytest.fail("plotted"))
+    monkeypatch.setattr("workbench.cli.data.plot", lambda a: pytest.fail("plotted"))
     argv = [a.format(scene=sim_scene, dir=out) for a in argv]
     assert main(argv) == 2
     _one_line(capsys, str(out), "is a folder; give a file name")

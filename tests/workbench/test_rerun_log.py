@@ -18,7 +18,7 @@ from semanticflow_core.inspect import inspect_scene, load_setup
 from semanticflow_core.model.infer import predict_pair
 from tests.workbench.test_cli import _one_line_error, run
 from workbench import palette
-from workbench.log_cmd import record
+from workbench.cli import main
 from workbench.rerun_log import entities as E
 from workbench.rerun_log.config import LogConfig
 from workbench.rerun_log.layers import arrow_selection, arrow_vectors
@@ -35,7 +35,7 @@ ARGS = ["--frames", "2:4", "--context", "1"]
 def logged(tmp_path_factory):
     """A recording of frames 2-3 with the shipped model, and the states it was made of."""
     out = tmp_path_factory.mktemp("rrd") / "a.rrd"
-    assert record([str(SCENE), *ARGS, "--checkpoint", str(CKPT), "--save", str(out)]) == 0
+    assert main(["log", str(SCENE), *ARGS, "--checkpoint", str(CKPT), "--save", str(out)]) == 0
     with open_scene(SCENE) as scene:
         states = list(
             inspect_scene(scene, range(2, 4), CoarseConfig(), load_setup(CKPT), context=1)
@@ -176,7 +176,7 @@ def test_errors_losses_and_metrics(logged):
 
 def test_without_checkpoint_logs_data_and_coarse_only(tmp_path):
     out = tmp_path / "c.rrd"
-    assert record([str(SCENE), "--frames", "3", "--context", "1", "--save", str(out)]) == 0
+    assert main(["log", str(SCENE), "--frames", "3", "--context", "1", "--save", str(out)]) == 0
     rec = read_recording(out)
     assert {E.PC0, E.CLUSTERS, E.DYNAMIC, E.FLOW_GT, E.INSTANCES_GT} <= rec.entities
     model = {e for e in rec.entities if "/model/" in e or "/loss/" in e or e == E.FLOW_PRED}
@@ -197,7 +197,7 @@ def test_without_ground_truth_logs_what_needs_none(tmp_path):
     scene = _without_ground_truth(SCENE, tmp_path / "nogt.h5")
     out = tmp_path / "n.rrd"
     argv = [str(scene), "--frames", "1:3", "--context", "1", "--checkpoint", str(CKPT)]
-    assert record([*argv, "--save", str(out)]) == 0
+    assert main(["log", *argv, "--save", str(out)]) == 0
     rec = read_recording(out)
     assert {E.PC0, E.CLUSTERS, E.FLOW_PRED, E.GRU_FLOW, "world/ego/loss/chamfer"} <= rec.entities
     gt = {E.FLOW_GT, E.FLOW_EPE, E.FLOW_CONFUSION, E.INSTANCES_GT, "metrics/flow/three_way"}

@@ -9,10 +9,10 @@ import pytest
 
 from semanticflow_core.coarse.labels_file import open_labels
 from semanticflow_core.data import SceneWriter, open_scene
-from semanticflow_core.eval.review_scene import review_scene
+from semanticflow_core.review.scene import review_scene
 from tests.review_sample import sample4
 from workbench.cli import main
-from workbench.review_cmd import frame_runs
+from workbench.cli.review import frame_runs
 
 HEADER = "| rank | frames | kind | source | id | points | severity | reason |"
 

@@ -10,7 +10,7 @@ from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from semanticflow_core.coarse.labels_file import open_labels  # noqa: E402
 from semanticflow_core.data import open_scene  # noqa: E402
-from semanticflow_core.eval.review_scene import review_scene  # noqa: E402
+from semanticflow_core.review.scene import review_scene  # noqa: E402
 from tests.review_sample import sample4  # noqa: E402
 from workbench.tune import review_page  # noqa: E402
 

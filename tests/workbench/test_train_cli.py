@@ -114,7 +114,7 @@ def test_two_processes_with_gloo_end_with_identical_weights(trained, tmp_path):
 
 def test_demo_table_scores_the_model_beside_ego_motion(trained, tmp_path):
     from semanticflow_core.eval.scoring import ego_only, score_scene
-    from workbench.commands import flow_table
+    from workbench.cli.demo import flow_table
 
     res = run("export-checkpoint", trained / "run" / "last.pt", tmp_path / "small.pt")
     assert res.returncode == 0, res.stderr

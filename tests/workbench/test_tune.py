@@ -3,7 +3,6 @@ metrics equal to the QualityReport, bad thresholds, saving, and one headless-bro
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import shutil
 import socket
@@ -22,7 +21,7 @@ from semanticflow_core.coarse.report import QualityReport
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data import SceneWriter, open_scene
 from workbench.cli import main
-from workbench.label import resolve_config
+from workbench.cli.common import coarse_config
 from workbench.tune import compute, controls
 
 pytest.importorskip("streamlit")
@@ -150,7 +149,7 @@ def test_saved_config_round_trips_through_label_and_load(monkeypatch, data_dir, 
     seflow = PRESETS["seflow"]
     want = dataclasses.replace(seflow, dynamic=dataclasses.replace(seflow.dynamic, ratio_tau=0.05))
     # `semanticflow label --config saved.json` reads it with this function.
-    assert resolve_config(argparse.Namespace(config=saved, preset=None)) == want
+    assert coarse_config(saved) == want
 
     fresh = _app(monkeypatch, data_dir)
     fresh.text_input(key="tune_load_path").set_value(str(saved))
@@ -244,8 +243,8 @@ def test_cli_refuses_a_busy_port_and_a_folder_without_scenes(capsys, tmp_path, d
 
 
 def test_cli_runs_streamlit_headless_without_a_display(monkeypatch, tmp_path):
-    from workbench.tune_cmd import APP as app
-    from workbench.tune_cmd import streamlit_command
+    from workbench.cli.tune import APP as app
+    from workbench.cli.tune import streamlit_command
 
     monkeypatch.delenv("DISPLAY", raising=False)
     cmd = streamlit_command(tmp_path, "0.0.0.0", 8600)

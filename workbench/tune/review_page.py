@@ -23,9 +23,9 @@ import streamlit as st
 
 from semanticflow_core.config import tunables
 from semanticflow_core.errors import InputError
-from semanticflow_core.eval.review import ReviewConfig, ReviewEntry, ReviewReport
+from semanticflow_core.review.report import ReviewConfig, ReviewEntry, ReviewReport
 from workbench import palette
-from workbench.review_cmd import entry_checkpoint, log_args, open_commands, pred_checkpoint
+from workbench.cli.review import entry_checkpoint, log_args, open_commands, pred_checkpoint
 
 _MAX_BACKGROUND = 20000  # points drawn around an entry, so the browser stays quick
 
@@ -38,7 +38,7 @@ def _report(
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.scene_range import parse_frames
-    from semanticflow_core.eval.review_scene import review_scene
+    from semanticflow_core.review.scene import review_scene
 
     with open_scene(scene) as s:
         lab = open_labels(labels, s) if labels else None

@@ -21,7 +21,6 @@ import streamlit as st
 
 from semanticflow_core.coarse.config import PRESETS, CoarseConfig
 from semanticflow_core.errors import InputError
-from workbench.commands import load_json_config, save_json_config
 
 from . import compute, controls, figures
 from .compute import METRICS, TuneResult
@@ -71,7 +70,7 @@ def _apply_preset(ctrls) -> None:
 def _load(ctrls) -> None:
     path = Path(st.session_state["tune_load_path"])
     try:
-        cfg = load_json_config(CoarseConfig, path)
+        cfg = CoarseConfig.load(path)
     except InputError as e:
         st.session_state["tune_load_msg"] = ("error", str(e))
         return
@@ -138,7 +137,7 @@ def _save(cfg: CoarseConfig | None, error: str | None, scene: Path) -> None:
             sb.error(f"not saved: {path}: give a .json file name")
         else:
             try:
-                save_json_config(cfg, path)
+                cfg.save(path)
             except OSError as e:
                 sb.error(f"not saved: {path}: {e.strerror or e}")
             else:

@@ -107,7 +107,7 @@ def test_trace_of_inference_holds_every_iteration(sim_scene):
 
 def test_trace_of_losses():
     from semanticflow_core.losses import PRESETS, LossInputs, loss_terms
-    from semanticflow_core.losses.total import trace_terms
+    from semanticflow_core.losses.terms import trace_terms
     from semanticflow_core.trace import Trace
 
     pc0 = torch.rand(200, 3) * 10

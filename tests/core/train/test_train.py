@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from semanticflow_core.errors import InputError
-from semanticflow_core.losses.total import PRESETS as LOSSES
+from semanticflow_core.losses.config import PRESETS as LOSSES
 from semanticflow_core.train.checkpoint import load_checkpoint, load_model
 from semanticflow_core.train.config import PRESETS
 from semanticflow_core.train.loop import sample_index, train

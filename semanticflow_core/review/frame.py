@@ -19,11 +19,11 @@ from .. import categories
 from ..coarse.pipeline import FrameLabels
 from ..data.frame import DYNAMIC_SPEED_MPS, FramePair
 from ..errors import InputError
+from ..eval.flow import META_CLASSES
+from ..eval.objects import dynamic_objects
+from ..eval.segmentation import contingency
 from ..geometry import transform_points
-from .flow import META_CLASSES
-from .objects import dynamic_objects
-from .review import ReviewEntry, severity
-from .segmentation import contingency
+from .report import ReviewEntry, severity
 
 
 @dataclass(frozen=True)

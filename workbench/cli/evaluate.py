@@ -1,4 +1,5 @@
-"""``semanticflow eval PRED.h5 --gt SCENE.h5``: flow and segmentation metrics."""
+"""Scoring: ``eval PRED.h5 --gt SCENE.h5`` (flow and segmentation metrics), ``export av2``
+(a benchmark submission) and ``bench`` (every method on the same frames)."""
 
 from __future__ import annotations
 
@@ -7,13 +8,13 @@ import json
 from pathlib import Path
 
 from semanticflow_core.atomic import atomic_path
-from semanticflow_core.data import open_scene
 from semanticflow_core.errors import InputError
-from semanticflow_core.eval.evaluate import evaluate
-from semanticflow_core.eval.flow import REGION_PRESETS
 
 
-def add_parser(sub) -> None:
+def register(sub) -> None:
+    from semanticflow_core.bench.methods import FLOW_METHODS, SEG_METHODS
+    from semanticflow_core.eval.flow import REGION_PRESETS
+
     p = sub.add_parser("eval", help="score predictions against a scene's ground truth")
     p.add_argument("pred", type=Path, help="predictions file (semanticflow infer)")
     p.add_argument("--gt", type=Path, required=True, help="the scene file with ground truth")
@@ -41,6 +42,34 @@ def add_parser(sub) -> None:
     av2.add_argument("--masks", type=Path, help="AV2's official mask archive (.zip)")
     av2.add_argument("--log-id", help="the AV2 log id (default: from the scene file)")
     av2.set_defaults(func=export_av2, outputs=("out",))
+
+    b = sub.add_parser("bench", help="every method on the same frames: Tables 1 and 2")
+    b.add_argument("--data", type=Path, required=True, help="a scene file or a folder")
+    b.add_argument(
+        "--methods",
+        default="ego,icpflow,coarse,dbscan",
+        help=f"comma list of {', '.join(dict.fromkeys(FLOW_METHODS + SEG_METHODS))}",
+    )
+    b.add_argument("--checkpoint", type=Path, help="the model for 'semanticflow'")
+    b.add_argument(
+        "--extra",
+        nargs="+",
+        default=[],
+        metavar="NAME=CKPT",
+        help="more checkpoints as rows of Tables 1 and 2 under NAME, e.g. "
+        "SemanticFlow_sup=runs/sup/best.pt (raw flow and its instances)",
+    )
+    b.add_argument("--max-pairs", type=int, help="at most this many pairs per scene")
+    b.add_argument(
+        "--ablation",
+        type=Path,
+        nargs="+",
+        metavar="CKPT",
+        help="checkpoints of the Table 3 rows: adds Table 3, one row per preset, the mean "
+        "± std over the checkpoints of that preset (e.g. three training seeds)",
+    )
+    b.add_argument("--json", type=Path, help="also write the tables as JSON here")
+    b.set_defaults(func=bench, outputs=("json",))
 
 
 def _f(v, d=4) -> str:
@@ -84,6 +113,10 @@ def format_summary(s: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.eval.evaluate import evaluate
+    from semanticflow_core.eval.flow import REGION_PRESETS
+
     with open_scene(args.gt) as scene:
         rep = evaluate(args.pred, scene, REGION_PRESETS[args.region], args.min_gt_points)
     summary = rep.summary()
@@ -102,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def export_av2(args: argparse.Namespace) -> int:
+    from semanticflow_core.data import open_scene
     from semanticflow_core.eval.av2_export import export_av2 as run_export
 
     with open_scene(args.scene) as scene:
@@ -118,41 +152,9 @@ def export_av2(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_bench_parser(sub) -> None:
-    from semanticflow_core.eval.bench import FLOW_METHODS, SEG_METHODS
-
-    b = sub.add_parser("bench", help="every method on the same frames: Tables 1 and 2")
-    b.add_argument("--data", type=Path, required=True, help="a scene file or a folder")
-    b.add_argument(
-        "--methods",
-        default="ego,icpflow,coarse,dbscan",
-        help=f"comma list of {', '.join(dict.fromkeys(FLOW_METHODS + SEG_METHODS))}",
-    )
-    b.add_argument("--checkpoint", type=Path, help="the model for 'semanticflow'")
-    b.add_argument(
-        "--extra",
-        nargs="+",
-        default=[],
-        metavar="NAME=CKPT",
-        help="more checkpoints as rows of Tables 1 and 2 under NAME, e.g. "
-        "SemanticFlow_sup=runs/sup/best.pt (raw flow and its instances)",
-    )
-    b.add_argument("--max-pairs", type=int, help="at most this many pairs per scene")
-    b.add_argument(
-        "--ablation",
-        type=Path,
-        nargs="+",
-        metavar="CKPT",
-        help="checkpoints of the Table 3 rows: adds Table 3, one row per preset, the mean "
-        "± std over the checkpoints of that preset (e.g. three training seeds)",
-    )
-    b.add_argument("--json", type=Path, help="also write the tables as JSON here")
-    b.set_defaults(func=bench, outputs=("json",))
-
-
 def bench(args: argparse.Namespace) -> int:
+    from semanticflow_core.bench.run import run_bench
     from semanticflow_core.data import scene_files
-    from semanticflow_core.eval.bench import run_bench
     from semanticflow_core.train.checkpoint import load_model
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]

@@ -9,29 +9,15 @@ import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from tqdm import tqdm
-
-from semanticflow_core.atomic import atomic_path
-from semanticflow_core.coarse.config import PRESETS, CoarseConfig
-from semanticflow_core.coarse.labels_file import (
-    default_labels_path,
-    open_labels,
-    up_to_date,
-    write_labels,
-)
-from semanticflow_core.coarse.pipeline import label_scene
-from semanticflow_core.coarse.report import quality_report
-from semanticflow_core.data import open_scene
 from semanticflow_core.errors import InputError
 
-from .commands import _Bar, load_json_config
+from .common import Bar, add_coarse_flags, coarse_config
 
 
-def add_parser(sub) -> None:
+def register(sub) -> None:
     p = sub.add_parser("label", help="coarse pseudo-labels (ψ, clusters, F_ego) into a sidecar")
     p.add_argument("scenes", type=Path, nargs="+", help="scene files (.h5)")
-    p.add_argument("--config", type=Path, help="a CoarseConfig as JSON")
-    p.add_argument("--preset", choices=sorted(PRESETS), help="a named config (default: default)")
+    add_coarse_flags(p)
     p.add_argument(
         "--out",
         type=Path,
@@ -49,15 +35,9 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run, outputs=("json",))
 
 
-def resolve_config(args: argparse.Namespace) -> CoarseConfig:
-    if args.config and args.preset:
-        raise InputError("--config", "give --config or --preset, not both")
-    if args.config:
-        return load_json_config(CoarseConfig, args.config)
-    return PRESETS[args.preset or "default"]
-
-
 def _out_path(scene: Path, out: Path | None, many: bool) -> Path:
+    from semanticflow_core.coarse.labels_file import default_labels_path
+
     if out is None:
         return default_labels_path(scene)
     if many:
@@ -66,14 +46,19 @@ def _out_path(scene: Path, out: Path | None, many: bool) -> Path:
 
 
 def label_one(
-    scene_path: Path, out: Path, cfg: CoarseConfig, force: bool, show_progress: bool
+    scene_path: Path, out: Path, cfg, force: bool, show_progress: bool
 ) -> tuple[str, Path, dict]:
-    """Label one scene (in this process). Returns (status, path, seconds per stage)."""
+    """Label one scene (in this process) with ``cfg`` (a CoarseConfig). Returns (status,
+    path, seconds per stage)."""
+    from semanticflow_core.coarse.labels_file import up_to_date, write_labels
+    from semanticflow_core.coarse.pipeline import label_scene
+    from semanticflow_core.data import open_scene
+
     with open_scene(scene_path) as scene:
         if not force and up_to_date(out, scene, cfg):
             return "up to date", out, {}
         passes = ("pass 1/2", "pass 2/2")
-        bar = _Bar(f"label {scene_path.name}", passes) if show_progress else None
+        bar = Bar(f"label {scene_path.name}", passes) if show_progress else None
         try:
             seconds = write_labels(out, scene, label_scene(scene, cfg, progress=bar), cfg)
         finally:
@@ -83,7 +68,14 @@ def label_one(
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = resolve_config(args)
+    from tqdm import tqdm
+
+    from semanticflow_core.atomic import atomic_path
+    from semanticflow_core.coarse.labels_file import open_labels
+    from semanticflow_core.coarse.report import quality_report
+    from semanticflow_core.data import open_scene
+
+    cfg = coarse_config(args.config, args.preset)
     if args.jobs < 1:
         raise InputError("--jobs", f"must be at least 1, got {args.jobs}")
     many = len(args.scenes) > 1

@@ -5,18 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tqdm import tqdm
-
-from semanticflow_core.data import open_scene
 from semanticflow_core.errors import InputError
-from semanticflow_core.model.infer import infer_scene
-from semanticflow_core.train.checkpoint import load_model
-from semanticflow_core.train.config import PRESETS, TrainConfig, preset
 
-from .commands import _Bar, load_json_config
+from .common import Bar
 
 
-def add_parsers(sub) -> None:
+def register(sub) -> None:
+    from semanticflow_core.train.config import PRESETS  # torch-free: the help lists them
+
     t = sub.add_parser("train", help="train SemanticFlow (self-supervised or supervised)")
     t.add_argument("--data", type=Path, required=True, help="a scene file or a folder of them")
     t.add_argument("--preset", default="tiny", help=f"one of: {', '.join(PRESETS)}")
@@ -78,14 +74,22 @@ def add_parsers(sub) -> None:
     e.add_argument("dst", type=Path)
     e.set_defaults(func=export, outputs=("dst",))
 
+    c = sub.add_parser("curves", help="draw training runs' learning curves into a PNG")
+    c.add_argument("runs", type=Path, nargs="+", help="run folders (with metrics.jsonl)")
+    c.add_argument("--out", type=Path, required=True, help="output .png")
+    c.add_argument("--smooth", type=int, default=50, help="moving-average window (steps)")
+    c.set_defaults(func=curves, outputs=("out",))
 
-def _config(args: argparse.Namespace) -> TrainConfig:
+
+def _config(args: argparse.Namespace):
     import dataclasses
 
+    from semanticflow_core.train.config import TrainConfig, preset
+
     if args.resume and (args.out / "config.json").is_file() and not args.config:
-        cfg = load_json_config(TrainConfig, args.out / "config.json")
+        cfg = TrainConfig.load(args.out / "config.json")
     elif args.config:
-        cfg = load_json_config(TrainConfig, args.config)
+        cfg = TrainConfig.load(args.config)
     else:
         cfg = preset(args.preset)
     if args.steps is not None:
@@ -101,6 +105,8 @@ def _config(args: argparse.Namespace) -> TrainConfig:
 
 def train(args: argparse.Namespace) -> int:
     import os
+
+    from tqdm import tqdm
 
     from semanticflow_core.train.loop import train as run
 
@@ -151,11 +157,11 @@ def train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _live_view(args: argparse.Namespace, cfg: TrainConfig):
+def _live_view(args: argparse.Namespace, cfg):
     from semanticflow_core.data import scene_files
     from semanticflow_core.data.scene import Scene
 
-    from .rerun_log.live import LiveView, open_live_stream
+    from ..rerun_log.live import LiveView, open_live_stream
 
     val = args.rerun_val or scene_files(args.data)[0]
     with Scene(val) as s:
@@ -172,14 +178,17 @@ def _live_view(args: argparse.Namespace, cfg: TrainConfig):
 def infer(args: argparse.Namespace) -> int:
     import json
 
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.model.infer import infer_scene
     from semanticflow_core.model.instances import InstanceConfig
     from semanticflow_core.model.refine import RefineConfig
+    from semanticflow_core.train.checkpoint import load_model
 
     model, cfg, state = load_model(args.checkpoint, args.device, preset=args.preset)
     with open_scene(args.scene) as scene:
         if scene.num_pairs == 0:
             raise InputError(args.scene, "the scene has only one frame; a pair needs two")
-        bar = _Bar("infer")
+        bar = Bar("infer")
         try:
             n = infer_scene(
                 model,
@@ -213,4 +222,16 @@ def export(args: argparse.Namespace) -> int:
 
     out = export_checkpoint(args.src, args.dst)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def curves(args: argparse.Namespace) -> int:
+    from ..curves import curves_png, read_metrics
+
+    if args.smooth < 1:
+        raise InputError("--smooth", f"must be at least 1, got {args.smooth}")
+    for r in args.runs:
+        read_metrics(r)  # fail before drawing anything
+    curves_png(args.runs, args.out, args.smooth)
+    print(f"wrote {args.out}")
     return 0

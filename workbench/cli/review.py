@@ -3,7 +3,7 @@
 Prints the top entries and the per-frame ranking as Markdown tables, with the commands
 that open each frame in Rerun (``semanticflow log``) and Viser (``semanticflow view``);
 ``--json`` writes the whole report. The ranking itself is the core's
-(:mod:`semanticflow_core.eval.review`).
+(:mod:`semanticflow_core.review.report`).
 """
 
 from __future__ import annotations
@@ -12,19 +12,18 @@ import argparse
 import json
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from semanticflow_core.atomic import atomic_path
-from semanticflow_core.coarse.labels_file import LabelsFile, default_labels_path, open_labels
-from semanticflow_core.data import open_scene
-from semanticflow_core.data.scene_range import parse_frames
 from semanticflow_core.errors import InputError
-from semanticflow_core.eval.review import ReviewConfig, ReviewEntry, ReviewReport
-from semanticflow_core.eval.review_scene import review_scene
 
-from .commands import _Bar, load_json_config
+from .common import Bar
+
+if TYPE_CHECKING:
+    from semanticflow_core.coarse.labels_file import LabelsFile
+    from semanticflow_core.review.report import ReviewEntry, ReviewReport
 
 
-def add_parser(sub) -> None:
+def register(sub) -> None:
     p = sub.add_parser(
         "review", help="rank the frames and clusters where the pseudo-labels or predictions fail"
     )
@@ -46,6 +45,8 @@ def add_parser(sub) -> None:
 def resolve_labels(scene_path: Path, given: Path | None, scene) -> LabelsFile | None:
     """The labels file to use: ``given``, else the default sidecar when it exists, else None
     (the caller computes them)."""
+    from semanticflow_core.coarse.labels_file import default_labels_path, open_labels
+
     path = given if given is not None else default_labels_path(scene_path)
     if given is None and not path.exists():
         return None
@@ -99,13 +100,19 @@ def entry_checkpoint(e: ReviewEntry, checkpoint: str | None) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from semanticflow_core.atomic import atomic_path
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.data.scene_range import parse_frames
+    from semanticflow_core.review.report import ReviewConfig
+    from semanticflow_core.review.scene import review_scene
+
     if args.top < 1:
         raise InputError("--top", f"must be at least 1, got {args.top}")
-    cfg = load_json_config(ReviewConfig, args.config) if args.config else ReviewConfig()
+    cfg = ReviewConfig.load(args.config) if args.config else ReviewConfig()
     with open_scene(args.scene) as scene:
         labels = resolve_labels(args.scene, args.labels, scene)
         frames = parse_frames(args.frames, len(scene))
-        bar = _Bar(f"review {args.scene.name}")
+        bar = Bar(f"review {args.scene.name}")
         try:
             rep = review_scene(scene, cfg, labels, args.pred, frames, progress=bar)
         finally:

@@ -10,12 +10,12 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
-from .ports import check_port
+from ..ports import check_port
 
-APP = Path(__file__).resolve().parent / "tune" / "app.py"
+APP = Path(__file__).resolve().parent.parent / "tune" / "app.py"
 
 
-def add_parser(sub) -> None:
+def register(sub) -> None:
     p = sub.add_parser(
         "tune",
         help="Streamlit app: tune the coarse-stage thresholds against the ground truth",
@@ -43,7 +43,7 @@ def streamlit_command(data: Path, host: str, port: int) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .tune.compute import scene_files
+    from ..tune.compute import scene_files
 
     scene_files(args.data)  # a missing folder or one without scenes: fail before starting
     check_port(args.host, args.port)

@@ -22,10 +22,10 @@ from ..coarse.labels_file import LabelsFile
 from ..coarse.window import label_frames
 from ..data.scene import Scene, frame_name
 from ..errors import InputError
-from .evaluate import read_prediction
-from .review import ReviewConfig, ReviewEntry, ReviewReport, rank
-from .review_frame import review_inputs
-from .review_kinds import review_frame
+from ..eval.evaluate import read_prediction
+from .frame import review_inputs
+from .kinds import review_frame
+from .report import ReviewConfig, ReviewEntry, ReviewReport, rank
 
 NEEDS_GT_OR_PRED = "no ground truth and no predictions: review needs ground truth or --pred"
 

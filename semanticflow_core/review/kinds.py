@@ -9,8 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..data.frame import DYNAMIC_SPEED_MPS
-from .review import ReviewConfig, ReviewEntry
-from .review_frame import (
+from .frame import (
     ReviewFrame,
     connected_segments,
     describe_instance,
@@ -24,6 +23,7 @@ from .review_frame import (
     split_pieces,
     where,
 )
+from .report import ReviewConfig, ReviewEntry
 
 _NO_GT = "no ground truth: "
 _SLOW = f"predicted residual flow under {DYNAMIC_SPEED_MPS:g} m/s"

@@ -6,13 +6,12 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from .commands import _Bar, rerun_exe
-from .label import resolve_config
-from .rerun_log.config import LogConfig
+from ..rerun_log.config import LogConfig
+from .common import Bar, add_coarse_flags, coarse_config, rerun_exe
 
 
-def add_parser(sub) -> None:
-    from .rerun_log.setup import add_args
+def register(sub) -> None:
+    from ..rerun_log.setup import add_args
 
     p = sub.add_parser(
         "log",
@@ -28,7 +27,7 @@ def add_parser(sub) -> None:
     p.add_argument("--labels", type=Path, help="read the pseudo-labels from this sidecar "
                    "instead of computing them (no ψ sources or ICP residuals then)")  # fmt: skip
     p.add_argument("--frames", help="A:B, the frames to log (default: all)")
-    p.add_argument("--config", type=Path, help="a CoarseConfig as JSON")
+    add_coarse_flags(p, presets=False)
     p.add_argument("--context", type=int, default=3, help="frames labelled on each side of "
                    "the range for DUFOMap and consensus (default 3)")  # fmt: skip
     p.add_argument("--arrow-every", type=int, help="draw every n-th flow arrow (default 10)")
@@ -55,36 +54,72 @@ def log_config(args: argparse.Namespace) -> LogConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..rerun_log.setup import Sink
+
+    sink = Sink.of(args)
+    count = log_scene(
+        args.scene,
+        sink,
+        frames=args.frames,
+        checkpoint=args.checkpoint,
+        preset=args.preset,
+        labels=args.labels,
+        coarse=coarse_config(args.config),
+        context=args.context,
+        cfg=log_config(args),
+        device=args.device,
+    )
+    where = f"wrote {sink.save}" if sink.save else "logged"
+    print(f"semanticflow: {where}: {count} frames of {args.scene.name}")
+    if sink.save:
+        print(f"open it with: {rerun_exe()} {sink.save}")
+    return 0
+
+
+def log_scene(
+    scene_path: Path,
+    sink,
+    *,
+    frames: str | None = None,
+    checkpoint: Path | None = None,
+    preset: str | None = None,
+    labels: Path | None = None,
+    coarse=None,
+    context: int = 3,
+    cfg: LogConfig | None = None,
+    device: str = "cpu",
+) -> int:
+    """Log ``frames`` (``A:B``, default all) of a scene into ``sink`` (a
+    :class:`~workbench.rerun_log.setup.Sink`); the number of frames logged."""
     # Imported here: torch and the model would slow every other command's start.
+    from semanticflow_core.coarse.config import CoarseConfig
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.scene_range import parse_frames
     from semanticflow_core.inspect import inspect_scene, load_setup
 
-    from .rerun_log.blueprint import default_blueprint
-    from .rerun_log.logger import FrameLogger, log_static
-    from .rerun_log.setup import check_sink, close_stream, import_rerun, open_stream
+    from ..rerun_log.blueprint import default_blueprint
+    from ..rerun_log.logger import FrameLogger, log_static
+    from ..rerun_log.setup import check_sink, close_stream, import_rerun, open_stream
 
     import_rerun()  # the install hint first, when rerun is missing
-    check_sink(args)
-    cfg = log_config(args)
-    coarse = resolve_config(argparse.Namespace(config=args.config, preset=None))
-    with open_scene(args.scene) as scene:
+    check_sink(sink)
+    cfg = cfg or LogConfig()
+    coarse = coarse or CoarseConfig()
+    with open_scene(scene_path) as scene:
         # Everything that can be wrong with the inputs is found before a file is opened.
-        frames = parse_frames(args.frames, len(scene))
-        labels = open_labels(args.labels, scene) if args.labels else None
-        model = load_setup(args.checkpoint, args.device, args.preset) if args.checkpoint else None
+        selected = parse_frames(frames, len(scene))
+        lab = open_labels(labels, scene) if labels else None
+        model = load_setup(checkpoint, device, preset) if checkpoint else None
         configs = {"coarse": coarse.to_dict(), "log": cfg.to_dict()}
-        if labels is not None:
-            configs["coarse (labels file)"] = labels.attrs.get("config", {})
-        if args.checkpoint:
-            configs["checkpoint"] = {"path": str(args.checkpoint), "crop_m": model.crop_m,
+        if lab is not None:
+            configs["coarse (labels file)"] = lab.attrs.get("config", {})
+        if checkpoint:
+            configs["checkpoint"] = {"path": str(checkpoint), "crop_m": model.crop_m,
                                      "remove_ground": model.remove_ground}  # fmt: skip
-        states = inspect_scene(
-            scene, frames, coarse, model, labels, args.context, progress=_Bar("log")
-        )
+        states = inspect_scene(scene, selected, coarse, model, lab, context, progress=Bar("log"))
         first = next(states)  # validates the range before a recording is opened
-        rec = open_stream(args, default_blueprint())
+        rec = open_stream(sink, default_blueprint())
         ok = False
         try:
             log_static(rec, configs)
@@ -96,17 +131,5 @@ def run(args: argparse.Namespace) -> int:
                 count += 1
             ok = True
         finally:
-            close_stream(rec, args, ok)
-    where = f"wrote {args.save}" if args.save else "logged"
-    print(f"semanticflow: {where}: {count} frames of {args.scene.name}")
-    if args.save:
-        print(f"open it with: {rerun_exe()} {args.save}")
-    return 0
-
-
-def record(argv: list[str]) -> int:
-    """``semanticflow log`` from inside another command (``demo``), same flags."""
-    p = argparse.ArgumentParser(prog="semanticflow")
-    add_parser(p.add_subparsers())
-    args = p.parse_args(["log", *argv])
-    return args.func(args)
+            close_stream(rec, sink, ok)
+    return count

@@ -29,14 +29,13 @@ from ..coarse.pipeline import label_scene
 from ..data.frame import FramePair
 from ..data.scene import Scene
 from ..errors import InputError
-from .evaluate import SegScores
-from .flow import REGION_PRESETS, FlowScores, eval_mask
-from .objects import dynamic_objects
-from .scoring import score_pair
-from .segmentation import binary_counts
+from ..eval.evaluate import SegScores
+from ..eval.flow import REGION_PRESETS, FlowScores, eval_mask
+from ..eval.objects import dynamic_objects
+from ..eval.scoring import score_pair
+from ..eval.segmentation import binary_counts
+from .methods import FLOW_METHODS, SEG_METHODS
 
-FLOW_METHODS = ("ego", "nsfp", "icpflow", "semanticflow", "semanticflow_rigid")
-SEG_METHODS = ("coarse", "dbscan", "ward", "semanticflow", "semanticflow_argmax")
 MODEL_METHODS = ("semanticflow", "semanticflow_rigid", "semanticflow_argmax")
 
 

@@ -7,11 +7,10 @@ import signal
 import time
 from pathlib import Path
 
-from semanticflow_core.data import open_scene
 from semanticflow_core.errors import InputError
 
 
-def add_parser(sub) -> None:
+def register(sub) -> None:
     p = sub.add_parser(
         "view", help="browse a scene's frames, layers and coarse thresholds in a Viser viewer"
     )
@@ -34,8 +33,10 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .ports import check_port
-    from .viewer.server import import_viser
+    from semanticflow_core.data import open_scene
+
+    from ..ports import check_port
+    from ..viewer.server import import_viser
 
     import_viser()
     check_port(args.host, args.port)  # before the slow loading, so a taken port fails fast
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         model = load_setup(args.checkpoint, preset=args.preset)
     elif args.preset is not None:
         raise InputError("--preset", "only applies with --checkpoint")
-    from .viewer import ViewerApp
+    from ..viewer import ViewerApp
 
     app = ViewerApp(scene, model, labels, args.frame, args.context, args.host, args.port)
     url = f"http://{args.host}:{app.server.get_port()}"

@@ -1,0 +1,61 @@
+"""The ``semanticflow`` command line: one module per group of commands, each with
+``register(subparsers)`` and its handlers; :mod:`.common` holds what they share.
+
+User errors (:class:`InputError`) print one line and exit 2, without a traceback. The
+handlers import torch, scikit-learn, open3d and rerun when they run, never at parser
+build, so ``semanticflow --help`` starts quickly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Callable
+
+from semanticflow_core import __version__
+from semanticflow_core.atomic import check_output_file
+from semanticflow_core.errors import InputError
+
+from . import data, demo, evaluate, label, log, model, review, tune, view
+
+# The order of `semanticflow --help`: the data, the method, scoring, the viewers.
+GROUPS = (data, label, model, evaluate, review, log, view, tune, demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="semanticflow",
+        description="SemanticFlow: self-supervised scene flow and instance segmentation "
+        "of LiDAR point clouds, and the workbench to debug it.",
+    )
+    p.add_argument("--version", action="version", version=f"semanticflow {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    for group in GROUPS:
+        group.register(sub)
+    return p
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"semanticflow: warning: {message}", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    warnings.showwarning = _one_line_warning
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        for name in getattr(args, "outputs", ()):  # refuse before hours of work, not after
+            check_output_file(getattr(args, name))
+        return func(args) or 0
+    except InputError as e:
+        print(f"semanticflow: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("semanticflow: interrupted (no partial output was left)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""What the command modules share: the progress bar, the coarse config flags, and how
+to call the Rerun viewer. Light on imports: every command's start pays for them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from semanticflow_core.errors import InputError
+
+
+class Bar:
+    """tqdm as a ``progress(done, total)`` callback for the core. A count that starts
+    again at 1 opens a new bar, named after the next of ``stages`` when given (the coarse
+    stage counts the frames once per pass). Nothing is drawn before the first call, so a
+    command refused before any work prints only its error line."""
+
+    def __init__(self, desc: str, stages: tuple[str, ...] = (), unit: str = "frame"):
+        self.bar = None
+        self.desc = desc
+        self.stages = stages
+        self.unit = unit
+        self.opened = 0
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None or self.bar.total != total or done == 1:
+            from tqdm import tqdm
+
+            if self.bar is not None:
+                self.bar.close()
+            desc = self.desc
+            if self.stages:
+                desc += f" ({self.stages[min(self.opened, len(self.stages) - 1)]})"
+            self.bar = tqdm(total=total, desc=desc, unit=self.unit, leave=False)
+            self.opened += 1
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def add_coarse_flags(p, presets: bool = True) -> None:
+    """``--config`` (a CoarseConfig as JSON) and, with ``presets``, ``--preset``."""
+    p.add_argument("--config", type=Path, help="a CoarseConfig as JSON")
+    if presets:
+        from semanticflow_core.coarse.config import PRESETS
+
+        p.add_argument(
+            "--preset", choices=sorted(PRESETS), help="a named config (default: default)"
+        )
+
+
+def coarse_config(config: Path | None, preset: str | None = None):
+    """The CoarseConfig the flags name: ``--config``'s file, a preset, or the default."""
+    from semanticflow_core.coarse.config import PRESETS, CoarseConfig
+
+    if config and preset:
+        raise InputError("--config", "give --config or --preset, not both")
+    if config:
+        return CoarseConfig.load(config)
+    return PRESETS[preset or "default"]
+
+
+def rerun_exe() -> str:
+    """How to call the viewer: ``rerun`` when it is on PATH, else beside this Python
+    (``make demo`` runs from .venv without activating it)."""
+    import shutil
+    import sys
+
+    beside = Path(sys.executable).parent / "rerun"
+    if shutil.which("rerun") or not beside.exists():
+        return "rerun"
+    try:
+        return str(beside.relative_to(Path.cwd()))
+    except ValueError:
+        return str(beside)

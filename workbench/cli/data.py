@@ -1,0 +1,232 @@
+"""Scenes in and out: ``simulate``, ``convert av2|kitti``, ``info`` and ``plot``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from semanticflow_core.errors import InputError
+
+from .common import Bar
+
+
+def register(sub) -> None:
+    s = sub.add_parser("simulate", help="simulate LiDAR traffic scenes with exact ground truth")
+    s.add_argument("out_dir", type=Path, help="folder for scene_000.h5, scene_001.h5, ...")
+    s.add_argument("--scenes", type=int, default=1, help="number of scenes (default 1)")
+    s.add_argument(
+        "--config",
+        type=Path,
+        help="a SimConfig as JSON (any field: density, counts, speeds); flags override it",
+    )
+    s.add_argument("--frames", type=int, help="frames per scene (default 20)")
+    s.add_argument("--seed", type=int, help="random seed (default 0)")
+    s.add_argument("--beams", type=int, help="LiDAR beams (default 32)")
+    s.add_argument("--azimuth-steps", type=int, help="firings per revolution (default 1800)")
+    s.add_argument(
+        "--sensor", help="a named LiDAR close to a dataset's: vlp32 (default), av2, kitti"
+    )
+    s.add_argument(
+        "--vary",
+        action="store_true",
+        help="draw each scene's sensor, noise, traffic density and speeds from its seed "
+        "(training data)",
+    )
+    s.set_defaults(func=simulate)
+
+    c = sub.add_parser("convert", help="convert a dataset log into a scene file")
+    csub = c.add_subparsers(dest="dataset", required=True, metavar="DATASET")
+    av2 = csub.add_parser("av2", help="an Argoverse 2 sensor-dataset log")
+    av2.add_argument("log_dir", type=Path, help="the log folder (with sensors/lidar/)")
+    av2.add_argument("out", type=Path, help="output scene file (.h5)")
+    av2.set_defaults(func=convert_av2, outputs=("out",))
+    kitti = csub.add_parser("kitti", help="a KITTI odometry sequence (velodyne/*.bin, poses)")
+    kitti.add_argument("seq_dir", type=Path, help="the sequence folder (with velodyne/)")
+    kitti.add_argument("out", type=Path, help="output scene file (.h5)")
+    kitti.add_argument("--poses", type=Path, help="cam0 poses (default: SEQ/../../poses/<SEQ>.txt)")
+    kitti.add_argument("--calib", type=Path, help="calib.txt with Tr (default: SEQ/calib.txt)")
+    kitti.set_defaults(func=convert_kitti, outputs=("out",))
+
+    i = sub.add_parser("info", help="print a scene's summary and ground-truth statistics")
+    i.add_argument("scene", type=Path)
+    i.add_argument(
+        "--metadata-only",
+        action="store_true",
+        help="do not read frames (no validation, no ground-truth statistics)",
+    )
+    i.set_defaults(func=info)
+
+    pl = sub.add_parser("plot", help="write a top-down picture of one frame and its flow")
+    pl.add_argument("scene", type=Path)
+    pl.add_argument("--frame", type=int, default=0, help="frame index (default 0)")
+    pl.add_argument("--out", type=Path, required=True, help="output .png")
+    pl.add_argument("--extent", type=float, default=50.0, help="half width of the view (m)")
+    pl.add_argument(
+        "--pred",
+        type=Path,
+        help="predictions file (semanticflow infer): draw where its flow is wrong instead",
+    )
+    pl.add_argument(
+        "--instances",
+        action="store_true",
+        help="with --pred: draw the true moving objects, the mask argmax and the predicted "
+        "instances instead of the flow error",
+    )
+    pl.set_defaults(func=plot, outputs=("out",))
+
+
+def simulate(args: argparse.Namespace) -> int:
+    from semanticflow_core.sim import SimConfig, sensor, simulate_scenes
+
+    if args.scenes < 1:
+        raise InputError("--scenes", f"must be at least 1, got {args.scenes}")
+    cfg = SimConfig.load(args.config) if args.config else SimConfig()
+    if args.sensor:
+        cfg = dataclasses.replace(cfg, lidar=sensor(args.sensor))
+    top = {k: v for k, v in (("frames", args.frames), ("seed", args.seed)) if v is not None}
+    lidar = {
+        k: v
+        for k, v in (("beams", args.beams), ("azimuth_steps", args.azimuth_steps))
+        if v is not None
+    }
+    cfg = dataclasses.replace(cfg, **top, lidar=dataclasses.replace(cfg.lidar, **lidar))
+    config_path = Path(args.out_dir) / "simulate_config.json"
+    cfg.save(config_path)
+    bar = Bar("simulate")
+    try:
+        paths = simulate_scenes(
+            cfg,
+            args.out_dir,
+            args.scenes,
+            progress=bar,
+            on_skip=lambda p: print(f"kept {p} (already simulated with this config)"),
+            vary=args.vary,
+        )
+    finally:
+        bar.close()
+    for p in paths:
+        print(f"scene  {p}")
+    print(f"config {config_path} (re-run with --config)")
+    return 0
+
+
+def convert_av2(args: argparse.Namespace) -> int:
+    from semanticflow_core.data.av2 import convert_av2 as run
+
+    bar = Bar("convert")
+    try:
+        n = run(args.log_dir, args.out, progress=bar)
+    finally:
+        bar.close()
+    print(f"wrote {args.out} ({n} frames)")
+    return 0
+
+
+def convert_kitti(args: argparse.Namespace) -> int:
+    from semanticflow_core.data.kitti import convert_kitti as run
+
+    bar = Bar("convert")
+    try:
+        n = run(args.seq_dir, args.out, poses=args.poses, calib=args.calib, progress=bar)
+    finally:
+        bar.close()
+    print(f"wrote {args.out} ({n} frames)")
+    return 0
+
+
+def format_summary(s) -> str:
+    """``info``'s text of a :class:`SceneSummary`."""
+    lines = [
+        f"scene        {s.path}",
+        f"source       {s.source}",
+        f"frames       {s.frames} over {s.duration_s:.2f} s",
+        f"points       min {s.points_min}  mean {s.points_mean:.0f}  max {s.points_max}",
+        f"poses        {'yes' if s.has_poses else 'no (ego motion will be estimated)'}",
+        f"ground mask  {'yes' if s.has_ground else 'no'}",
+        f"sensor pose  {'yes' if s.has_sensor_pose else 'no (lidar at the ego origin)'}",
+    ]
+    g = s.gt
+    if g is None:
+        lines.append("ground truth none")
+        return "\n".join(lines)
+    pct = 100.0 / max(g.points, 1)
+    lines += [
+        f"ground truth {g.pairs} pairs, {g.points} points, {g.valid * pct:.1f}% valid",
+        "",
+        "| class                   | points | share |",
+        "|-------------------------|-------:|------:|",
+        f"| background static (BS)  | {g.background_static} | {g.background_static * pct:.2f}% |",
+        f"| foreground static (FS)  | {g.foreground_static} | {g.foreground_static * pct:.2f}% |",
+        f"| foreground dynamic (FD) | {g.foreground_dynamic} | {g.foreground_dynamic * pct:.2f}% |",
+        f"| background dynamic      | {g.background_dynamic} | {g.background_dynamic * pct:.2f}% |",
+        "",
+        f"instances    {g.instances} ({g.dynamic_instances} moving), "
+        f"fastest residual {g.max_speed_mps:.1f} m/s",
+        "categories   " + ", ".join(f"{k.lower()} {v}" for k, v in g.category_points.items()),
+    ]
+    return "\n".join(lines)
+
+
+def info(args: argparse.Namespace) -> int:
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.data.summary import summarize
+
+    with open_scene(args.scene) as scene:
+        print(format_summary(summarize(scene, read_frames=not args.metadata_only)))
+    return 0
+
+
+def plot(args: argparse.Namespace) -> int:
+    from semanticflow_core.data import open_scene
+
+    from ..plots import error_png, instances_png, topdown_png
+
+    with open_scene(args.scene) as scene:
+        if args.instances and args.pred is None:
+            raise InputError("--instances", "needs --pred PRED.h5")
+        if args.pred is not None:
+            if scene.num_pairs == 0:
+                raise InputError(args.scene, "the scene has only one frame; a pair needs two")
+            if not 0 <= args.frame < scene.num_pairs:  # predictions are per pair: not the last
+                raise InputError(
+                    args.scene, f"--frame must be in 0..{scene.num_pairs - 1} with --pred"
+                )
+            import h5py
+
+            from semanticflow_core.eval.evaluate import read_prediction
+
+            pair = scene.pair(args.frame)
+            if pair.frame0.flow is None or pair.ego_motion is None:
+                raise InputError(args.scene, f"frame {args.frame} has no ground-truth flow")
+            ts, n = pair.frame0.timestamp_ns, pair.frame0.num_points
+            try:
+                with h5py.File(args.pred, "r") as f:
+                    flow, instance, _ = read_prediction(f, ts, n, args.pred, args.frame)
+                    label = _labels(f[str(ts)], args.pred, ts) if args.instances else None
+            except OSError as e:
+                raise InputError(args.pred, f"not a readable predictions file ({e})") from None
+            title = f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}"
+            if args.instances:
+                instances_png(pair, label, instance, args.out, extent_m=args.extent, title=title)
+            else:
+                error_png(pair, flow, args.out, extent_m=args.extent, title=title)
+            print(f"wrote {args.out}")
+            return 0
+        if not 0 <= args.frame < len(scene):
+            raise InputError(args.scene, f"--frame must be in 0..{len(scene) - 1}")
+        last = args.frame == len(scene) - 1  # the last sweep has no t+1: no flow arrows
+        topdown_png(
+            scene.frame(args.frame) if last else scene.pair(args.frame),
+            args.out,
+            extent_m=args.extent,
+            title=f"{Path(args.scene).name}, frame {args.frame}" + (" (last)" if last else ""),
+        )
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _labels(group, path: Path, ts: int):
+    if "label" not in group:
+        raise InputError(path, f"frame {ts} lacks 'label'")
+    return group["label"][()]
