@@ -92,3 +92,10 @@ def _turbo(x: np.ndarray) -> np.ndarray:
     powers = x ** np.arange(6)[None, :]
     rgb = np.stack([powers @ r, powers @ g, powers @ b], axis=1)
     return (np.clip(rgb, 0.0, 1.0) * 255).astype(np.uint8)
+
+
+def epe_colours(epe: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of per-point EPE on the scale both viewers share."""
+    from .frame_geometry import EPE_MAX_M
+
+    return heat(epe, vmax=EPE_MAX_M)

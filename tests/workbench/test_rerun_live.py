@@ -56,7 +56,7 @@ def test_validation_frame_shows_the_model_of_that_step(runs):
     pred = predict_pair(
         model, pair, cfg.data.range_m, cfg.data.remove_ground, ego_motion=lab.ego_motion
     )
-    v = arrow_vectors(pair.frame0.points, pred.flow, pred.ego_motion, LogConfig())
+    v = arrow_vectors(pair.frame0.points, pred.flow, pair.ego_motion, LogConfig())
     sel = arrow_selection(v, LogConfig())
     rows = rec.at(E.FLOW_PRED, step=2)
     assert len(rows) == 1 and rows[0].times["frame"] == frame

@@ -111,14 +111,17 @@ def test_predicted_flow_equals_the_models_output(logged):
             ego_motion=st.labels.ego_motion,
         )  # fmt: skip
         pts = st.pair.frame0.points
-        v = arrow_vectors(pts, pred.flow, pred.ego_motion, cfg)
+        # Drawn with the frame's true ego motion (the scene has poses), the rule both
+        # viewers share, not the model's own estimate.
+        assert st.pair.ego_motion is not None
+        v = arrow_vectors(pts, pred.flow, st.pair.ego_motion, cfg)
         sel = arrow_selection(v, cfg)
         assert len(sel) > 10
         row = rec.one(E.FLOW_PRED, frame=i)
         np.testing.assert_allclose(row.array("Arrows3D:vectors"), v[sel], atol=1e-5)
         np.testing.assert_array_equal(row.array("Arrows3D:origins"), pts[sel])
         # 'motion' arrows undo the ego motion: applying it gives back pc0 + flow.
-        moved = transform_points(pred.ego_motion, pts[sel] + v[sel])
+        moved = transform_points(st.pair.ego_motion, pts[sel] + v[sel])
         np.testing.assert_allclose(moved, pts[sel] + pred.flow[sel], atol=1e-3)
         # The last GRU iteration is the final flow.
         last = rec.at(E.GRU_FLOW, frame=i)[-1].array("Arrows3D:vectors")

@@ -34,9 +34,6 @@ class LogConfig(Config):
     )
     point_radius_px: float = param(1.5, "point radius (UI points)", lo=0.1, hi=20.0, step=0.1)
     arrow_radius_m: float = param(0.06, "arrow shaft radius (m)", lo=0.0, hi=1.0, step=0.01)
-    heat_max_epe_m: float = param(
-        0.5, "EPE at the top of the colour scale (m)", lo=0.01, hi=10.0, step=0.01
-    )
     gru: bool = param(True, "log each GRU iteration's flow and labels (timeline gru_iter)")
     losses: bool = param(True, "log a per-point heatmap for every loss term")
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from semanticflow_core.geometry import inv_se3, transform_points
 from semanticflow_core.inspect import FrameState
 from semanticflow_core.inspect.state import UNSCORED
 
+from ..frame_geometry import motion_vectors
 from .config import LogConfig
 
 # ψ's sources: the class ids of world/ego/coarse/dynamic.
@@ -22,38 +22,16 @@ PSI_NAMES = {
 }
 
 
-def frame_motion(state: FrameState) -> np.ndarray:
-    """The ego motion t -> t+1 used to draw t+1 in t's coordinates: the ground truth's,
-    else the coarse stage's estimate, else the model's, else identity."""
-    for m in (
-        state.pair.ego_motion,
-        state.labels.ego_motion,
-        None if state.prediction is None else state.prediction.ego_motion,
-    ):
-        if m is not None:
-            return np.asarray(m, np.float64)
-    return np.eye(4)
-
-
-def pc1_in_t(state: FrameState) -> np.ndarray:
-    """Frame t+1's points in frame t's coordinates (static structure overlaps t's)."""
-    return transform_points(inv_se3(frame_motion(state)), state.pair.frame1.points).astype(
-        np.float32
-    )
-
-
 def arrow_vectors(
-    points: np.ndarray, flow: np.ndarray, ego_motion: np.ndarray | None, cfg: LogConfig
+    points: np.ndarray, flow: np.ndarray, motion: np.ndarray, cfg: LogConfig
 ) -> np.ndarray:
-    """What an arrow from each point shows (see ``LogConfig.arrows``).
-
-    'motion': ``inv(ego) · (p + flow) − p``, where the point goes in t's coordinates, so
-    a static point's arrow has zero length. 'raw': the flow itself.
-    """
-    if cfg.arrows == "raw" or ego_motion is None:
+    """What an arrow from each point shows (see ``LogConfig.arrows``): 'motion', where the
+    point goes in t's coordinates under the frame's display motion
+    (:mod:`workbench.frame_geometry`), so a static point's arrow has zero length; 'raw',
+    the flow itself."""
+    if cfg.arrows == "raw":
         return np.asarray(flow, np.float32)
-    moved = transform_points(inv_se3(ego_motion), points + flow)
-    return (moved - points).astype(np.float32)
+    return motion_vectors(points, flow, motion)
 
 
 def arrow_selection(vectors: np.ndarray, cfg: LogConfig) -> np.ndarray:

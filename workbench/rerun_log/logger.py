@@ -16,15 +16,14 @@ from semanticflow_core.geometry import inv_se3
 from semanticflow_core.inspect import FrameState
 
 from .. import palette
+from ..frame_geometry import display_motion, pc1_in_t
 from . import entities as E
 from .config import LogConfig
 from .layers import (
     PSI_NAMES,
     arrow_selection,
     arrow_vectors,
-    frame_motion,
     ids_in,
-    pc1_in_t,
     psi_sources,
     scored,
 )
@@ -109,7 +108,7 @@ class FrameLogger:
             self.log_gt(state)
         self.log_metrics(state)
         self.log_doc(state)
-        self._last = (state.index, pose, frame_motion(state))
+        self._last = (state.index, pose, display_motion(state)[0])
         # Wait for the sink, so a frame's arrays are written (and freed) before the next
         # is computed: the SDK's queue cannot grow, and logging's cost is measured whole.
         self.rec.flush()
@@ -180,13 +179,13 @@ class FrameLogger:
     def log_flow(self, state: FrameState) -> None:
         pred = state.prediction
         pts = state.pair.frame0.points
-        v = arrow_vectors(pts, pred.flow, pred.ego_motion, self.cfg)
+        v = arrow_vectors(pts, pred.flow, display_motion(state)[0], self.cfg)
         sel = arrow_selection(v, self.cfg)
         self._arrows(E.FLOW_PRED, pts[sel], v[sel], [palette.PRED_ARROW])
         if state.epe is not None:
             ok = np.isfinite(state.epe) & scored(state)
             self._points(
-                E.FLOW_EPE, pts[ok], palette.heat(state.epe[ok], self.cfg.heat_max_epe_m),
+                E.FLOW_EPE, pts[ok], palette.epe_colours(state.epe[ok]),
                 epe_m=state.epe[ok],
             )  # fmt: skip
 
@@ -195,7 +194,7 @@ class FrameLogger:
         ground-truth objects."""
         f = state.pair.frame0
         ok = f.valid_flow_mask()
-        v = arrow_vectors(f.points, f.flow, state.pair.ego_motion, self.cfg)
+        v = arrow_vectors(f.points, f.flow, display_motion(state)[0], self.cfg)
         v[~ok] = 0.0  # invalid ground truth draws no arrow
         sel = arrow_selection(v, self.cfg)
         self._arrows(E.FLOW_GT, f.points[sel], v[sel], [palette.GT_ARROW])
@@ -234,12 +233,13 @@ class FrameLogger:
         pts = state.pair.frame0.points
         rec = state.trace.stage("model/gru", state.timestamp_ns)
         k_max = sum(1 for key in rec if key.startswith("flow_"))
-        final = arrow_vectors(pts, pred.flow, pred.ego_motion, self.cfg)
+        motion, _ = display_motion(state)
+        final = arrow_vectors(pts, pred.flow, motion, self.cfg)
         sel = arrow_selection(final, self.cfg)  # the final flow's arrows, at every k
         ctx = _instance_context(list(range(1, pred.output.logits.shape[1])), "slot")
         for k in range(1, k_max + 1):
             self.set_time(state, k)
-            v = arrow_vectors(pts, rec[f"flow_{k}"], pred.ego_motion, self.cfg)
+            v = arrow_vectors(pts, rec[f"flow_{k}"], motion, self.cfg)
             self._arrows(E.GRU_FLOW, pts[sel], v[sel], [palette.PRED_ARROW])
             lab = rec[f"label_{k}"]
             m = lab > 0

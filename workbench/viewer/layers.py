@@ -1,10 +1,8 @@
 """What the viewer draws for one frame, as plain arrays (pure; no viser here).
 
-Everything is drawn in frame t's ego coordinates. The points of t+1 are moved there by
-the inverse ego motion (the ground truth's, else the coarse stage's estimate), so static
-structure overlaps; a flow arrow runs from a point p of t to ``inv(ego) · (p + flow)``,
-so it shows the motion relative to the static world (its length is the residual flow's)
-and static points carry no arrows.
+Everything is placed by the rule both viewers share (:mod:`workbench.frame_geometry`):
+frame t's ego coordinates, t+1 moved there by the frame's display motion, a flow arrow
+from p to ``inv(ego) · (p + flow)``, the EPE on one colour scale.
 """
 
 from __future__ import annotations
@@ -14,13 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from semanticflow_core.data.frame import DYNAMIC_SPEED_MPS
-from semanticflow_core.geometry import inv_se3, transform_points
 from semanticflow_core.inspect.state import FrameState
 
 from .. import palette
-
-#: End-point errors at or above this are drawn at the hot end of the colour map (m).
-EPE_VMAX_M = 0.5
+from ..frame_geometry import display_motion, motion_vectors, pc1_in_t
 
 #: The point layers and the arrow layers, in the order the GUI lists them.
 CLOUD_LAYERS = ("pc0", "pc1", "ground", "psi", "clusters", "error")
@@ -60,15 +55,6 @@ class Layers:
     clouds: dict[str, Cloud]
     arrows: dict[str, Arrows]
     notes: list[str] = field(default_factory=list)
-
-
-def display_ego(state: FrameState) -> tuple[np.ndarray, str]:
-    """(4, 4) ego motion t -> t+1 used for drawing, and where it came from."""
-    if state.pair.ego_motion is not None:
-        return np.asarray(state.pair.ego_motion, np.float64), "ground truth / poses"
-    if state.labels.ego_motion is not None:
-        return np.asarray(state.labels.ego_motion, np.float64), "estimated (coarse ICP)"
-    return np.eye(4), "none (identity)"
 
 
 def colour_options(state: FrameState) -> list[str]:
@@ -111,7 +97,7 @@ def colours(state: FrameState, by: str) -> np.ndarray:
     if by == "predicted instance" and state.prediction is not None:
         return palette.instance_colours(state.prediction.instance)
     if by == "EPE" and state.epe is not None:
-        return palette.heat(state.epe, vmax=EPE_VMAX_M)
+        return palette.epe_colours(state.epe)
     if by.startswith(LOSS_PREFIX) and by[len(LOSS_PREFIX) :] in state.losses:
         return palette.heat(state.losses[by[len(LOSS_PREFIX) :]].per_point)
     raise ValueError(f"colour-by {by!r} is not available for frame {state.index}")
@@ -145,7 +131,7 @@ def flow_arrows(
 ) -> Arrows:
     """Arrows of the points of t whose motion relative to the static world (in frame t)
     is at least ``min_length_m``, among ``mask``; at most ``max_count`` (module doc)."""
-    end = transform_points(inv_se3(ego), points.astype(np.float64) + flow).astype(np.float32)
+    end = points + motion_vectors(points, flow, ego)
     moving = mask & (np.linalg.norm(end - points, axis=1) >= min_length_m)
     keep = subsample(moving, max_count)
     seg = np.stack([points[keep], end[keep]], axis=1).astype(np.float32)
@@ -154,11 +140,11 @@ def flow_arrows(
 
 def build_layers(state: FrameState, colour_by: str = "instance", max_arrows: int = 3000) -> Layers:
     """Every layer's arrays for one frame (layers that lack their data are left out)."""
-    f0, f1 = state.pair.frame0, state.pair.frame1
+    f0 = state.pair.frame0
     lab = state.labels
     p0 = f0.points.astype(np.float32)
-    ego, source = display_ego(state)
-    p1 = transform_points(inv_se3(ego), f1.points.astype(np.float64)).astype(np.float32)
+    ego, source = display_motion(state)
+    p1 = pc1_in_t(state, ego)
     ground = ground_mask(state)
     dyn = lab.dufo.astype(bool)
     clustered = lab.cluster > 0
@@ -186,7 +172,7 @@ def build_layers(state: FrameState, colour_by: str = "instance", max_arrows: int
         )
         if state.epe is not None:
             ok = np.isfinite(state.epe)
-            clouds["error"] = Cloud(p0[ok], palette.heat(state.epe[ok], vmax=EPE_VMAX_M))
+            clouds["error"] = Cloud(p0[ok], palette.epe_colours(state.epe[ok]))
     else:
         notes.append("no ground truth in this scene: ground-truth flow, EPE and confusion hidden")
     for name, a in arrows.items():

@@ -7,7 +7,8 @@ import numpy as np
 from semanticflow_core.categories import name_of
 from semanticflow_core.inspect.state import CONFUSION_NAMES, FrameState
 
-from .layers import display_ego, ground_mask
+from ..frame_geometry import display_motion
+from .layers import ground_mask
 
 
 def nearest_to_ray(
@@ -56,7 +57,7 @@ def point_values(state: FrameState, i: int) -> dict[str, object]:
         "cluster_raw": int(lab.cluster_raw[i]),
         "cluster": int(lab.cluster[i]),
     }
-    ego, _ = display_ego(state)
+    ego, _ = display_motion(state)
     ego_flow = p @ ego[:3, :3].T + ego[:3, 3] - p
     if state.prediction is not None:
         flow = state.prediction.flow[i].astype(np.float64)
