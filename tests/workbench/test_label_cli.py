@@ -4,6 +4,8 @@ import hashlib
 import json
 import shutil
 
+import pytest
+
 from semanticflow_core.coarse.labels_file import open_labels
 from semanticflow_core.data import open_scene
 from tests.workbench.test_cli import _one_line_error, run
@@ -99,7 +101,9 @@ def test_a_sidecar_caught_by_a_glob_is_refused_before_any_work(sim_scene, tmp_pa
     assert not (tmp_path / "scene_001.labels.h5").exists()  # refused before any labelling
 
 
-def test_a_bad_scene_in_a_parallel_run_is_one_line_not_a_broken_pool(sim_scene, tmp_path):
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_bad_scene_in_a_parallel_run_is_one_line_not_a_broken_pool(sim_scene, tmp_path, jobs):
+    # jobs 1: the error comes while the scene's own bar is drawn, in this process
     import pickle
     import subprocess
     import sys
@@ -120,7 +124,7 @@ def test_a_bad_scene_in_a_parallel_run_is_one_line_not_a_broken_pool(sim_scene, 
         pts[3] = np.nan
         del g["lidar"]
         g["lidar"] = pts
-    argv = [sys.executable, "-m", "workbench.cli", "label", str(good), str(bad), "--jobs", "2"]
+    argv = [sys.executable, "-m", "workbench.cli", "label", str(good), str(bad), "--jobs", jobs]
     res = subprocess.run(argv, capture_output=True)  # bytes: text mode turns \r into \n
     err = res.stderr.decode()
     assert res.returncode == 2 and "Traceback" not in err

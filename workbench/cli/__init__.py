@@ -50,11 +50,24 @@ def main(argv: list[str] | None = None) -> int:
             check_output_file(getattr(args, name))
         return func(args) or 0
     except InputError as e:
+        _close_bars()
         print(f"semanticflow: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        _close_bars()
         print("semanticflow: interrupted (no partial output was left)", file=sys.stderr)
         return 130
+
+
+def _close_bars() -> None:
+    """Clear every progress bar still drawn, so the message starts its own line (a bar
+    left open by a failing stage would otherwise carry the error on its line)."""
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is None:
+        return
+    for bar in list(getattr(tqdm.tqdm, "_instances", ())):
+        bar.leave = False
+        bar.close()
 
 
 if __name__ == "__main__":

@@ -124,9 +124,11 @@ def close_stream(rec, sink: Sink, ok: bool) -> None:
     import os
 
     rec.flush()
-    if ok and sink.serve:
-        _serve_until_interrupted()
-    rec.disconnect()
+    try:
+        if ok and sink.serve:
+            _serve_until_interrupted()
+    finally:  # a Ctrl-C anywhere still stops the servers, or their threads keep us alive
+        rec.disconnect()
     if sink.save:
         tmp = _partial(sink.save)
         if ok and os.path.exists(tmp):
@@ -139,8 +141,8 @@ def _serve_until_interrupted() -> None:
     """Keep the gRPC and web servers up (they live in this process) until Ctrl-C."""
     import time
 
-    print("semanticflow: serving the recording; press Ctrl-C to stop", flush=True)
-    try:
+    try:  # the message inside: a Ctrl-C right after it must land in this handler
+        print("semanticflow: serving the recording; press Ctrl-C to stop", flush=True)
         while True:
             time.sleep(1.0)
     except KeyboardInterrupt:
