@@ -233,7 +233,8 @@ def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_serve_keeps_the_web_viewer_up_until_interrupted():
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
+def test_serve_keeps_the_web_viewer_up_until_interrupted(stop):
     import signal
     import time
     import urllib.request
@@ -242,6 +243,9 @@ def test_serve_keeps_the_web_viewer_up_until_interrupted():
         [sys.executable, "-m", "workbench.cli", "log", str(SCENE), "--frames", "3",
          "--context", "1", "--serve"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        # A suite started in the background (nohup, `&`) ignores SIGINT, and Python keeps
+        # an ignored SIGINT ignored: give the server the default, so Ctrl-C stops it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         lines = []
@@ -253,7 +257,7 @@ def test_serve_keeps_the_web_viewer_up_until_interrupted():
                 break
         assert any("web viewer at http://localhost:9090/?url=rerun" in x for x in lines), lines
         assert urllib.request.urlopen("http://127.0.0.1:9090/", timeout=10).status == 200
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, stop))
         assert proc.wait(timeout=120) == 0  # a loaded CI machine is slow to shut the server
     finally:
         proc.kill()

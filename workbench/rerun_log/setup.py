@@ -139,8 +139,14 @@ def close_stream(rec, sink: Sink, ok: bool) -> None:
 
 def _serve_until_interrupted() -> None:
     """Keep the gRPC and web servers up (they live in this process) until Ctrl-C."""
+    import signal
     import time
 
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # SIGTERM stops it as Ctrl-C does (a server started with nohup or & ignores SIGINT).
+    signal.signal(signal.SIGTERM, stop)
     try:  # the message inside: a Ctrl-C right after it must land in this handler
         print("semanticflow: serving the recording; press Ctrl-C to stop", flush=True)
         while True:
