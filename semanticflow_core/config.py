@@ -32,13 +32,15 @@ def param(
     hi: float | None = None,
     step: float | None = None,
     lo_open: bool = False,
+    choices: tuple[str, ...] | None = None,
 ) -> Any:
-    """A config field with its help text and, for numbers, its bounds and slider step.
+    """A config field with its help text and, for numbers, its bounds and slider step;
+    for a string, the values it may take (``choices``: checked, and the UIs' drop-downs).
 
     ``lo_open`` makes the lower bound exclusive (``value > lo``), for quantities such as
     a DBSCAN eps that must be strictly positive.
     """
-    meta = {"doc": doc, "lo": lo, "hi": hi, "step": step, "lo_open": lo_open}
+    meta = {"doc": doc, "lo": lo, "hi": hi, "step": step, "lo_open": lo_open, "choices": choices}
     if isinstance(default, list | dict | set):
         raise TypeError("mutable defaults are not allowed in a frozen config; use a tuple")
     return dataclasses.field(default=default, metadata=meta)
@@ -53,6 +55,12 @@ class Config:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             _check_type(f"{type(self).__name__}.{f.name}", value, hints[f.name])
+            allowed = f.metadata.get("choices")
+            if allowed and value not in allowed:
+                raise InputError(
+                    f"{type(self).__name__}.{f.name}",
+                    f"must be one of {', '.join(allowed)}, got {value!r}",
+                )
             lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
             if lo is None and hi is None:
                 continue
@@ -158,10 +166,88 @@ def _check_type(name: str, value: Any, hint: Any) -> None:
         raise InputError(name, f"must be {kind}, got {value!r}")
 
 
-def tunables(cfg_cls: type[Config]) -> list[dataclasses.Field]:
-    """Fields of ``cfg_cls`` that declare both bounds: the ones a UI can put on a slider."""
-    return [
-        f
-        for f in dataclasses.fields(cfg_cls)
-        if f.metadata.get("lo") is not None and f.metadata.get("hi") is not None
-    ]
+#: Above this many steps a slider is too fine to drag; UIs show a number box instead.
+MAX_SLIDER_STEPS = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class FieldSpec:
+    """One tunable field as every UI reads it (Viser, Streamlit, the CLI's help).
+
+    Attributes:
+        path: field names from the top config down, e.g. ``("cluster", "eps_m")``.
+        kind: ``"float"``, ``"int"``, ``"bool"`` or ``"choice"`` (a string with choices).
+        value: the field's value in the config read.
+        doc: the field's help text.
+        lo, hi, step: the range a control offers and its step (None for a bool or a
+            choice); ``lo`` is the least valid value, one step above an open bound.
+        lo_open: the declared lower bound itself is invalid.
+        choices: a choice's allowed values.
+    """
+
+    path: tuple[str, ...]
+    kind: str
+    value: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    step: float | None = None
+    lo_open: bool = False
+    choices: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> str:
+        return ".".join(self.path)
+
+    @property
+    def widget(self) -> str:
+        """``"checkbox"``, ``"select"``, ``"slider"`` or ``"number"`` (too fine to drag)."""
+        if self.kind == "bool":
+            return "checkbox"
+        if self.kind == "choice":
+            return "select"
+        steps = (self.hi - self.lo) / self.step
+        return "slider" if steps <= MAX_SLIDER_STEPS else "number"
+
+
+def field_specs(cfg: Config, prefix: tuple[str, ...] = ()) -> list[FieldSpec]:
+    """The tunable fields of ``cfg`` and its nested configs, in declaration order: numbers
+    with both bounds, bools, and strings with choices. The one reader of ``param``'s
+    metadata; other fields are left to config files."""
+    hints = _hints(type(cfg))
+    out: list[FieldSpec] = []
+    for f in dataclasses.fields(cfg):
+        value, path = getattr(cfg, f.name), (*prefix, f.name)
+        if isinstance(value, Config):
+            out += field_specs(value, path)
+            continue
+        m, hint = f.metadata, hints[f.name]
+        doc = m.get("doc", "")
+        if hint is bool:
+            out.append(FieldSpec(path, "bool", bool(value), doc))
+        elif hint is str and m.get("choices"):
+            out.append(FieldSpec(path, "choice", value, doc, choices=tuple(m["choices"])))
+        elif hint in (int, float) and m.get("lo") is not None and m.get("hi") is not None:
+            is_int = hint is int
+            step = m.get("step") or (1 if is_int else (m["hi"] - m["lo"]) / 100)
+            lo = m["lo"] + step if m.get("lo_open") else m["lo"]
+            lo, hi = (int(lo), int(m["hi"])) if is_int else (lo, m["hi"])
+            kind = "int" if is_int else "float"
+            out.append(FieldSpec(path, kind, value, doc, lo, hi, step, bool(m.get("lo_open"))))
+    return out
+
+
+def _field(cls: type[Config], name: str) -> dataclasses.Field:
+    return next(f for f in dataclasses.fields(cls) if f.name == name)
+
+
+def field_choices(cls: type[Config], name: str) -> tuple[str, ...]:
+    """A string field's declared choices (empty when it declares none)."""
+    return tuple(_field(cls, name).metadata.get("choices") or ())
+
+
+def field_help(cls: type[Config], name: str) -> str:
+    """A field's doc and default, for a command-line flag that sets it (``--help``)."""
+    f = _field(cls, name)
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    return f"{f.metadata.get('doc', name)} (default {default})"

@@ -12,24 +12,6 @@ from dataclasses import dataclass
 from ..config import Config, param
 from ..errors import InputError
 
-_CHOICES = {
-    "GroundConfig.method": ("auto", "scene", "grid"),
-    "DynamicConfig.combine": ("or", "and", "dufomap", "ratio"),
-    "ClusterConfig.method": ("dbscan", "hdbscan"),
-}
-
-
-def choices(cfg_cls: type[Config], name: str) -> tuple[str, ...] | None:
-    """The allowed values of a string field (the UIs' drop-downs), or None if it has none."""
-    return _CHOICES.get(f"{cfg_cls.__name__}.{name}")
-
-
-def _choice(cfg: Config, name: str) -> None:
-    key = f"{type(cfg).__name__}.{name}"
-    value = getattr(cfg, name)
-    if value not in _CHOICES[key]:
-        raise InputError(key, f"must be one of {', '.join(_CHOICES[key])}, got {value!r}")
-
 
 @dataclass(frozen=True)
 class GroundConfig(Config):
@@ -39,6 +21,7 @@ class GroundConfig(Config):
         "auto",
         "'scene': the scene's ground_mask (AV2 map raster, simulator); 'grid': the local "
         "lowest-surface fallback; 'auto': the scene's mask when it has one, else 'grid'",
+        choices=("auto", "scene", "grid"),
     )
     cell_m: float = param(1.0, "grid fallback: BEV cell size (m)", lo=0.2, hi=5.0, step=0.1)
     window_cells: int = param(
@@ -51,10 +34,6 @@ class GroundConfig(Config):
         hi=1.0,
         step=0.01,
     )
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _choice(self, "method")
 
 
 @dataclass(frozen=True)
@@ -72,7 +51,11 @@ class DynamicConfig(Config):
         hi=0.5,
         step=0.001,
     )
-    combine: str = param("or", "how DUFOMap and the ratio test combine: or, and, dufomap, ratio")
+    combine: str = param(
+        "or",
+        "how DUFOMap and the ratio test combine: or, and, dufomap, ratio",
+        choices=("or", "and", "dufomap", "ratio"),
+    )
     vote_ratio: float = param(
         0.2,
         "a non-ground cluster becomes dynamic when at least this share of its points is; "
@@ -115,7 +98,6 @@ class DynamicConfig(Config):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _choice(self, "combine")
         if self.min_range_m >= self.max_range_m:
             raise InputError("DynamicConfig", "min_range_m must be below max_range_m")
 
@@ -124,7 +106,7 @@ class DynamicConfig(Config):
 class ClusterConfig(Config):
     """Instance clusters of the dynamic points, refined by temporal consensus (eq. 3)."""
 
-    method: str = param("dbscan", "dbscan or hdbscan (scikit-learn)")
+    method: str = param("dbscan", "dbscan or hdbscan (scikit-learn)", choices=("dbscan", "hdbscan"))
     eps_m: float = param(0.8, "DBSCAN eps (m)", lo=0.0, hi=5.0, step=0.05, lo_open=True)
     min_samples: int = param(5, "DBSCAN/HDBSCAN min_samples", lo=1, hi=200)
     min_cluster_points: int = param(10, "clusters smaller than this are dropped", lo=1, hi=10000)
@@ -160,10 +142,6 @@ class ClusterConfig(Config):
         hi=5.0,
         step=0.05,
     )
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _choice(self, "method")
 
 
 @dataclass(frozen=True)

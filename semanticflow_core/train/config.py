@@ -31,6 +31,7 @@ class TrainConfig(Config):
         "three_way",
         "supervised EPE: three_way (BS, FS, FD each averaged, then summed), dynamic "
         "(static, dynamic), or mean (one mean, where background points dominate)",
+        choices=("three_way", "dynamic", "mean"),
     )
     init: str = param(
         "",
@@ -41,7 +42,9 @@ class TrainConfig(Config):
     steps: int = param(300, "optimizer steps", lo=1, hi=10**8)
     batch_size: int = param(2, "frame pairs per step (per process under DDP)", lo=1, hi=256)
     lr: float = param(2e-3, "Adam learning rate (peak, after the warm-up)", lo=1e-7, hi=1.0)
-    lr_schedule: str = param("cosine", "schedule after the warm-up: constant or cosine")
+    lr_schedule: str = param(
+        "cosine", "schedule after the warm-up: constant or cosine", choices=("constant", "cosine")
+    )
     warmup_steps: int = param(20, "linear learning-rate warm-up steps", lo=0, hi=10**8)
     lr_final: float = param(
         0.05, "cosine: the final learning rate as a fraction of lr", lo=0.0, hi=1.0
@@ -77,6 +80,7 @@ class TrainConfig(Config):
     select_by: str = param(
         "three_way",
         "the validation metric that picks best.pt (lower is better): three_way, fd, bs or fs",
+        choices=("three_way", "fd", "bs", "fs"),
     )
     data: PairDatasetConfig = dataclasses.field(
         default_factory=lambda: PairDatasetConfig(range_m=32.0, remove_ground=True),
@@ -91,15 +95,6 @@ class TrainConfig(Config):
     coarse: CoarseConfig = dataclasses.field(
         default_factory=CoarseConfig, metadata={"doc": "pseudo-labels"}
     )
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.lr_schedule not in ("constant", "cosine"):
-            raise InputError("TrainConfig.lr_schedule", "must be constant or cosine")
-        if self.select_by not in ("three_way", "fd", "bs", "fs"):
-            raise InputError("TrainConfig.select_by", "must be three_way, fd, bs or fs")
-        if self.supervised_balance not in ("mean", "dynamic", "three_way"):
-            raise InputError("TrainConfig.supervised_balance", "must be mean, dynamic or three_way")
 
 
 def _ablation(loss: str) -> TrainConfig:

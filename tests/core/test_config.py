@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from semanticflow_core.config import Config, param, tunables
+from semanticflow_core.config import Config, field_choices, field_help, field_specs, param
 from semanticflow_core.errors import InputError
 from semanticflow_core.sim import LidarConfig, SimConfig
 
@@ -13,6 +13,8 @@ class Toy(Config):
     eps: float = param(0.5, "cluster radius", lo=0.0, hi=5.0, step=0.05, lo_open=True)
     n: int = param(3, "count", lo=1, hi=10)
     name: str = param("x", "free text")
+    flag: bool = param(True, "a switch")
+    mode: str = param("a", "the method", choices=("a", "b"))
 
 
 def test_bounds_are_checked_once_declared():
@@ -27,10 +29,20 @@ def test_bounds_are_checked_once_declared():
         Toy(eps=float("nan"))
 
 
-def test_tunables_expose_bounds_and_step():
-    fields = {f.name: f.metadata for f in tunables(Toy)}
-    assert set(fields) == {"eps", "n"}
-    assert fields["eps"]["step"] == 0.05 and fields["eps"]["doc"] == "cluster radius"
+def test_field_specs_are_the_one_reading_of_the_declarations():
+    specs = {s.key: s for s in field_specs(Toy())}
+    assert set(specs) == {"eps", "n", "flag", "mode"}  # free text is left to config files
+    eps = specs["eps"]
+    # lo = 0 is open: the least valid value is one step above it.
+    assert (eps.kind, eps.lo, eps.hi, eps.step, eps.lo_open) == ("float", 0.05, 5.0, 0.05, True)
+    assert eps.doc == "cluster radius" and eps.widget == "slider"
+    assert (specs["n"].kind, specs["n"].lo, specs["n"].hi, specs["n"].step) == ("int", 1, 10, 1)
+    assert specs["flag"].widget == "checkbox"
+    assert (specs["mode"].kind, specs["mode"].choices) == ("choice", ("a", "b"))
+    assert field_choices(Toy, "mode") == ("a", "b") and field_choices(Toy, "name") == ()
+    assert field_help(Toy, "eps") == "cluster radius (default 0.5)"
+    with pytest.raises(InputError, match=r"Toy.mode: must be one of a, b, got 'c'"):
+        Toy(mode="c")
 
 
 def test_round_trip_nested_and_digest():

@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semanticflow_core.coarse.config import PRESETS, CoarseConfig, choices
+from semanticflow_core.coarse.config import PRESETS, CoarseConfig
 from semanticflow_core.coarse.report import QualityReport
 from semanticflow_core.coarse.window import label_frames
+from semanticflow_core.config import field_choices
 from semanticflow_core.data import SceneWriter, open_scene
 from workbench.cli import main
 from workbench.cli.common import coarse_config
@@ -90,12 +91,15 @@ def test_widgets_carry_the_config_bounds_and_metrics_equal_the_report(
             keys.add(key)
             assert w.help == f.metadata["doc"], key
             assert w.value == f.default, key
-            opts = choices(sub, f.name)
+            opts = field_choices(sub, f.name)
             if opts:
                 assert list(w.options) == list(opts), key
             elif f.metadata.get("lo") is not None:
-                assert (w.min, w.max) == (f.metadata["lo"], f.metadata["hi"]), key
-                assert w.step == (f.metadata["step"] or 1), key
+                m = f.metadata
+                # an open lower bound is not a valid value: the widget starts a step in
+                lo = m["lo"] + m["step"] if m["lo_open"] else m["lo"]
+                assert (w.min, w.max) == pytest.approx((lo, m["hi"])), key
+                assert w.step == (m["step"] or 1), key
     assert {"dynamic.resolution_m", "dynamic.d_s", "dynamic.d_p", "dynamic.ratio_tau",
             "dynamic.combine", "dynamic.vote_ratio", "cluster.eps_m", "cluster.min_samples",
             "cluster.min_cluster_points", "cluster.z_scale", "cluster.consensus",

@@ -14,7 +14,6 @@ from semanticflow_core.coarse.config import ClusterConfig, CoarseConfig
 from semanticflow_core.coarse.labels_file import open_labels, write_labels
 from semanticflow_core.coarse.pipeline import label_scene
 from semanticflow_core.coarse.window import label_frames
-from semanticflow_core.config import tunables
 from semanticflow_core.data import SceneWriter, open_scene
 from semanticflow_core.errors import InputError
 from semanticflow_core.inspect import load_setup
@@ -68,8 +67,9 @@ def test_control_specs_come_from_the_field_declarations():
     assert specs["cluster.consensus"].widget == "checkbox"
     for sub in ("ground", "dynamic", "cluster", "ego"):
         cls = type(getattr(CoarseConfig(), sub))
-        for f in tunables(cls):
-            assert f"{sub}.{f.name}" in specs
+        for f in dataclasses.fields(cls):  # every field with both bounds has a control
+            if f.metadata.get("lo") is not None and f.metadata.get("hi") is not None:
+                assert f"{sub}.{f.name}" in specs
 
 
 def test_with_values_rebuilds_nested_configs_and_refuses_nonsense():

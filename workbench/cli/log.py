@@ -6,6 +6,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from semanticflow_core.config import field_choices, field_help
+
 from ..rerun_log.config import LogConfig
 from .common import Bar, add_coarse_flags, coarse_config, rerun_exe
 
@@ -30,9 +32,9 @@ def register(sub) -> None:
     add_coarse_flags(p, presets=False)
     p.add_argument("--context", type=int, default=3, help="frames labelled on each side of "
                    "the range for DUFOMap and consensus (default 3)")  # fmt: skip
-    p.add_argument("--arrow-every", type=int, help="draw every n-th flow arrow (default 10)")
-    p.add_argument("--arrows", choices=("motion", "raw"), help="motion (ego removed, the "
-                   "default) or raw flow")  # fmt: skip
+    p.add_argument("--arrow-every", type=int, help=field_help(LogConfig, "arrow_every"))
+    p.add_argument("--arrows", choices=field_choices(LogConfig, "arrows"),
+                   help=field_help(LogConfig, "arrows"))  # fmt: skip
     p.add_argument("--no-gru", action="store_true", help="skip the GRU iterations")
     p.add_argument("--no-losses", action="store_true", help="skip the loss heatmaps")
     p.add_argument("--device", default="cpu")

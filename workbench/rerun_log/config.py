@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from semanticflow_core.config import Config, param
-from semanticflow_core.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -31,13 +30,9 @@ class LogConfig(Config):
         "'motion': arrows show where a point goes in frame t's coordinates (ego motion "
         "removed, so only moving things have arrows); 'raw': the flow as stored "
         "(pc0 + flow in t+1's coordinates, so every point moves by the ego motion)",
+        choices=("motion", "raw"),
     )
     point_radius_px: float = param(1.5, "point radius (UI points)", lo=0.1, hi=20.0, step=0.1)
     arrow_radius_m: float = param(0.06, "arrow shaft radius (m)", lo=0.0, hi=1.0, step=0.01)
     gru: bool = param(True, "log each GRU iteration's flow and labels (timeline gru_iter)")
     losses: bool = param(True, "log a per-point heatmap for every loss term")
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.arrows not in ("motion", "raw"):
-            raise InputError("LogConfig.arrows", f"must be motion or raw, got {self.arrows!r}")

@@ -9,20 +9,17 @@ string with declared choices a drop-down. Widget keys are ``section.field``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import typing
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from semanticflow_core.coarse.config import CoarseConfig, choices
-from semanticflow_core.config import Config
+from semanticflow_core.coarse.config import CoarseConfig
+from semanticflow_core.config import FieldSpec, field_specs
 
 #: Sub-configs of CoarseConfig in the order the sidebar shows them.
 SECTIONS = ("dynamic", "cluster", "ego", "ground")
-_MAX_SLIDER_STEPS = 1000
 
 
 @dataclass(frozen=True)
@@ -34,11 +31,10 @@ class Control:
     kind: str  # "slider" | "number" | "checkbox" | "select"
     default: Any
     doc: str
-    lo: float | None = None
+    lo: float | None = None  # the least valid value (one step above an open bound)
     hi: float | None = None
     step: float | None = None
     is_int: bool = False
-    lo_open: bool = False  # the lower bound itself is invalid (a DBSCAN eps of 0)
     options: tuple[str, ...] = ()
 
     @property
@@ -65,35 +61,25 @@ class Control:
 
 
 def controls(cfg_cls: type[CoarseConfig] = CoarseConfig) -> list[Control]:
-    """The widgets of every sub-config of ``cfg_cls`` in :data:`SECTIONS` order."""
-    hints = typing.get_type_hints(cfg_cls)
+    """The widgets of every sub-config of ``cfg_cls`` in :data:`SECTIONS` order, from the
+    core's one reader of the declarations (:func:`~semanticflow_core.config.field_specs`)."""
+    defaults = cfg_cls()
     out = []
     for section in SECTIONS:
-        sub = hints[section]
-        sub_hints = typing.get_type_hints(sub)
-        for f in dataclasses.fields(sub):
-            c = _control(section, sub, f, sub_hints[f.name])
-            if c is not None:
-                out.append(c)
+        for spec in field_specs(getattr(defaults, section)):
+            out.append(_control(section, spec))
     return out
 
 
-def _control(section: str, sub: type[Config], f: dataclasses.Field, hint) -> Control | None:
-    m = f.metadata
-    doc = m.get("doc", "")
-    if hint is bool:
-        return Control(section, f.name, "checkbox", f.default, doc)
-    opts = choices(sub, f.name)
-    if hint is str and opts:
-        return Control(section, f.name, "select", f.default, doc, options=opts)
-    lo, hi = m.get("lo"), m.get("hi")
-    if hint in (int, float) and lo is not None and hi is not None:
-        is_int = hint is int
-        step = m.get("step") or (1 if is_int else (hi - lo) / 100)
-        kind = "slider" if (hi - lo) / step <= _MAX_SLIDER_STEPS else "number"
-        lo_open = bool(m.get("lo_open"))
-        return Control(section, f.name, kind, f.default, doc, lo, hi, step, is_int, lo_open)
-    return None  # no bounds declared: not tunable here (still saved as part of the config)
+def _control(section: str, spec: FieldSpec) -> Control:
+    name = spec.path[-1]
+    if spec.kind == "bool":
+        return Control(section, name, "checkbox", spec.value, spec.doc)
+    if spec.kind == "choice":
+        return Control(section, name, "select", spec.value, spec.doc, options=spec.choices)
+    kind = "slider" if spec.widget == "slider" else "number"
+    is_int = spec.kind == "int"
+    return Control(section, name, kind, spec.value, spec.doc, spec.lo, spec.hi, spec.step, is_int)
 
 
 def values_of(cfg: CoarseConfig, ctrls: list[Control]) -> dict[str, Any]:
@@ -111,11 +97,12 @@ def config_from_values(values: dict[str, Any], ctrls: list[Control], base: Coars
 
 
 def sweep_values(c: Control, n: int) -> list:
-    """``n`` values spread evenly over the control's bounds, on its step grid (an open lower
-    bound starts one step in; ints are unique, so there may be fewer than ``n``)."""
+    """``n`` values spread evenly over the control's bounds, on its step grid (``lo`` is
+    the least valid value, one step in from an open bound; ints are unique, so there may
+    be fewer than ``n``)."""
     if not c.numeric:
         raise ValueError(f"{c.key} is not numeric")
-    lo = c.lo + c.step if c.lo_open else c.lo
+    lo = c.lo
     raw = np.linspace(lo, c.hi, max(n, 2))
     snapped = lo + np.round((raw - lo) / c.step) * c.step
     vals = [c.clean(v) for v in np.clip(snapped, lo, c.hi)]

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import streamlit as st
 
-from semanticflow_core.config import tunables
+from semanticflow_core.config import field_specs
 from semanticflow_core.errors import InputError
 from semanticflow_core.review.report import ReviewConfig, ReviewEntry, ReviewReport
 from workbench import palette
@@ -95,33 +95,21 @@ def _pick_scene(scene: str | Path | None) -> Path | None:
 
 
 def _thresholds() -> dict:
-    """One widget per ReviewConfig threshold, from its field metadata (the one declaration)."""
+    """One widget per ReviewConfig threshold, from the core's one reader of its field
+    declarations (:func:`~semanticflow_core.config.field_specs`)."""
     values = {}
     with st.sidebar.expander("thresholds"):
-        defaults = ReviewConfig()
-        for f in tunables(ReviewConfig):
-            m, v = f.metadata, getattr(defaults, f.name)
-            if isinstance(v, int):
-                values[f.name] = st.number_input(
-                    f.name,
-                    int(m["lo"]),
-                    int(m["hi"]),
-                    v,
-                    int(m["step"] or 1),
-                    help=m["doc"],
-                    key=f"review.{f.name}",
+        for spec in field_specs(ReviewConfig()):
+            name, key = spec.path[-1], f"review.{spec.key}"
+            if spec.kind == "int":
+                values[name] = st.number_input(
+                    name, spec.lo, spec.hi, spec.value, spec.step, help=spec.doc, key=key
                 )
-            else:
-                lo = float(m["lo"]) + (float(m["step"]) if m.get("lo_open") else 0.0)
-                values[f.name] = st.slider(
-                    f.name,
-                    lo,
-                    float(m["hi"]),
-                    float(v),
-                    float(m["step"]),
-                    help=m["doc"],
-                    key=f"review.{f.name}",
-                )
+            elif spec.kind == "float":
+                values[name] = st.slider(
+                    name, float(spec.lo), float(spec.hi), float(spec.value), float(spec.step),
+                    help=spec.doc, key=key,
+                )  # fmt: skip
     return values
 
 

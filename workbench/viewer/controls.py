@@ -1,86 +1,31 @@
 """Config fields -> GUI controls, built from each field's declaration (``param``).
 
 A tunable threshold declares its help text, bounds and step once, in its dataclass field
-metadata (:func:`semanticflow_core.config.param`). :func:`control_specs` reads those
-declarations from a (nested) config and :func:`add_config_controls` turns each into a
-viser slider, number box or checkbox, so a new threshold shows up in the viewer without
-a line of viewer code. :meth:`ConfigControls.config` rebuilds the config from the
-controls' values; a combination the config refuses raises its ``InputError``.
+metadata (:func:`semanticflow_core.config.param`). :func:`control_specs` takes them from
+the core's one reader (:func:`semanticflow_core.config.field_specs`), and
+:func:`add_config_controls` turns each into a viser slider, number box or checkbox, so a
+new threshold shows up in the viewer without a line of viewer code.
+:meth:`ConfigControls.config` rebuilds the config from the controls' values; a
+combination the config refuses raises its ``InputError``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import typing
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import Any
 
-from semanticflow_core.config import Config
+from semanticflow_core.config import Config, FieldSpec, field_specs
 
-#: Above this many steps a slider is too fine to drag; a number box is used instead.
-MAX_SLIDER_STEPS = 1000
-
-
-@dataclass(frozen=True)
-class ControlSpec:
-    """One control: where its field sits in the config and how to draw it.
-
-    Attributes:
-        path: field names from the top config down, e.g. ``("cluster", "eps_m")``.
-        kind: ``"float"``, ``"int"`` or ``"bool"``.
-        value: the field's current value.
-        doc: the field's help text (the control's hover hint).
-        lo, hi, step: the slider's range and step (None for a checkbox). For a bound
-            that is open (``lo_open``) the slider starts one step above it.
-    """
-
-    path: tuple[str, ...]
-    kind: str
-    value: Any
-    doc: str
-    lo: float | None = None
-    hi: float | None = None
-    step: float | None = None
-
-    @property
-    def key(self) -> str:
-        return ".".join(self.path)
-
-    @property
-    def widget(self) -> str:
-        """``"checkbox"``, ``"slider"`` or ``"number"`` (ranges too fine for a slider)."""
-        if self.kind == "bool":
-            return "checkbox"
-        steps = (self.hi - self.lo) / self.step
-        return "slider" if steps <= MAX_SLIDER_STEPS else "number"
+#: One control: a :class:`~semanticflow_core.config.FieldSpec` (the core's one reader of
+#: the declarations).
+ControlSpec = FieldSpec
 
 
-def control_specs(cfg: Config, prefix: tuple[str, ...] = ()) -> list[ControlSpec]:
-    """The controls of every tunable field of ``cfg`` and its nested configs, in order.
-
-    Tunable: a number with both bounds declared, or a bool with a doc. Strings (method
-    choices) are left to config files.
-    """
-    hints = typing.get_type_hints(type(cfg))
-    out: list[ControlSpec] = []
-    for f in dataclasses.fields(cfg):
-        value = getattr(cfg, f.name)
-        path = (*prefix, f.name)
-        if isinstance(value, Config):
-            out += control_specs(value, path)
-            continue
-        meta, hint = f.metadata, hints[f.name]
-        doc = meta.get("doc", "")
-        if hint is bool:
-            out.append(ControlSpec(path, "bool", bool(value), doc))
-        elif hint in (int, float) and meta.get("lo") is not None and meta.get("hi") is not None:
-            kind = "int" if hint is int else "float"
-            step = meta.get("step") or (1 if kind == "int" else (meta["hi"] - meta["lo"]) / 100)
-            lo = meta["lo"] + step if meta.get("lo_open") else meta["lo"]
-            lo, hi = (int(lo), int(meta["hi"])) if kind == "int" else (lo, meta["hi"])
-            out.append(ControlSpec(path, kind, value, doc, lo, hi, step))
-    return out
+def control_specs(cfg: Config) -> list[ControlSpec]:
+    """The controls of every tunable number and bool of ``cfg`` and its nested configs,
+    in order. Choices (method names) are left to config files here."""
+    return [s for s in field_specs(cfg) if s.kind != "choice"]
 
 
 def with_values(cfg: Config, values: dict[tuple[str, ...], Any]) -> Config:
