@@ -3,7 +3,7 @@
 The names are imported on first use, so reading :mod:`.config` does not import torch.
 """
 
-import importlib
+from ..lazy import lazy_exports
 
 _WHERE = {
     "MODEL_PRESETS": ".config",
@@ -13,10 +13,4 @@ _WHERE = {
     "SemanticFlowNet": ".network",
 }
 
-__all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str):
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_WHERE[name], __name__), name)
+__all__, __getattr__ = lazy_exports(__name__, _WHERE)

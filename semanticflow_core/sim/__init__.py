@@ -1,17 +1,21 @@
 """LiDAR simulator: traffic scenes as meshes, a spinning multi-beam LiDAR cast through
-open3d's RaycastingScene, and exact scene-flow ground truth."""
+open3d's RaycastingScene, and exact scene-flow ground truth.
 
-from .config import LidarConfig, SimConfig, WorldConfig
-from .simulate import simulate_scene, simulate_scenes
-from .variety import SENSORS, sensor, varied
+The names are imported on first use, so reading :mod:`.config` or the named sensors
+(the command line's help) does not import open3d.
+"""
 
-__all__ = [
-    "SENSORS",
-    "LidarConfig",
-    "SimConfig",
-    "WorldConfig",
-    "sensor",
-    "simulate_scene",
-    "simulate_scenes",
-    "varied",
-]
+from ..lazy import lazy_exports
+
+_WHERE = {
+    "LidarConfig": ".config",
+    "SimConfig": ".config",
+    "WorldConfig": ".config",
+    "simulate_scene": ".simulate",
+    "simulate_scenes": ".simulate",
+    "SENSORS": ".variety",
+    "sensor": ".variety",
+    "varied": ".variety",
+}
+
+__all__, __getattr__ = lazy_exports(__name__, _WHERE)

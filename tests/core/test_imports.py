@@ -57,3 +57,26 @@ def test_the_command_line_builds_without_heavy_imports():
     out = subprocess.run([sys.executable, "-c", PARSER], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == ""
+
+
+LAZY = """
+import sys
+import semanticflow_core.losses as losses, semanticflow_core.model as model
+before = "torch" in sys.modules
+cfg = losses.LossConfig  # a torch-free module: still no torch
+after_config = "torch" in sys.modules
+from semanticflow_core.model.network import SemanticFlowNet
+assert model.SemanticFlowNet is SemanticFlowNet
+try:
+    model.nope
+except AttributeError as e:
+    print(before, after_config, e)
+"""
+
+
+def test_lazy_packages_import_a_name_on_first_use():
+    out = subprocess.run([sys.executable, "-c", LAZY], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == (
+        "False False module 'semanticflow_core.model' has no attribute 'nope'"
+    )

@@ -111,6 +111,11 @@ def test_user_errors_are_one_line(tmp_path):
     assert not (tmp_path / "o.h5").exists()
     _one_line_error(run("simulate", tmp_path / "s", "--frames", "0"), "frames")
     _one_line_error(run("demo", tmp_path / "empty"), "no scene files")
+    # the named sensors are the flag's choices, so its help lists them and a typo stops
+    # before anything is written
+    res = run("simulate", tmp_path / "typo", "--sensor", "hdl")
+    assert res.returncode == 2 and "invalid choice: 'hdl'" in res.stderr, res.stderr
+    assert "'kitti'" in res.stderr and not (tmp_path / "typo").exists()
 
 
 def test_inputs_are_never_modified(tmp_path):

@@ -12,16 +12,20 @@ class Bar:
     """tqdm as a ``progress(done, total)`` callback for the core. A count that starts
     again at 1 opens a new bar, named after the next of ``stages`` when given (the coarse
     stage counts the frames once per pass). Nothing is drawn before the first call, so a
-    command refused before any work prints only its error line."""
+    command refused before any work prints only its error line. ``postfix`` values
+    (e.g. training's loss terms) are shown beside the count."""
 
-    def __init__(self, desc: str, stages: tuple[str, ...] = (), unit: str = "frame"):
+    def __init__(
+        self, desc: str, stages: tuple[str, ...] = (), unit: str = "frame", leave: bool = False
+    ):
         self.bar = None
         self.desc = desc
         self.stages = stages
         self.unit = unit
+        self.leave = leave
         self.opened = 0
 
-    def __call__(self, done: int, total: int) -> None:
+    def __call__(self, done: int, total: int, postfix: dict | None = None) -> None:
         if self.bar is None or self.bar.total != total or done == 1:
             from tqdm import tqdm
 
@@ -30,9 +34,14 @@ class Bar:
             desc = self.desc
             if self.stages:
                 desc += f" ({self.stages[min(self.opened, len(self.stages) - 1)]})"
-            self.bar = tqdm(total=total, desc=desc, unit=self.unit, leave=False)
+            # initial: a resumed count (train --resume) starts where it stopped
+            self.bar = tqdm(
+                total=total, initial=done - 1, desc=desc, unit=self.unit, leave=self.leave
+            )
             self.opened += 1
         self.bar.update(done - self.bar.n)
+        if postfix:
+            self.bar.set_postfix(postfix, refresh=True)
 
     def close(self) -> None:
         if self.bar is not None:

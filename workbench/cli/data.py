@@ -6,26 +6,32 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from semanticflow_core.config import field_help
 from semanticflow_core.errors import InputError
 
 from .common import Bar
 
 
 def register(sub) -> None:
+    from semanticflow_core.sim.config import LidarConfig, SimConfig
+    from semanticflow_core.sim.variety import SENSORS
+
     s = sub.add_parser("simulate", help="simulate LiDAR traffic scenes with exact ground truth")
     s.add_argument("out_dir", type=Path, help="folder for scene_000.h5, scene_001.h5, ...")
-    s.add_argument("--scenes", type=int, default=1, help="number of scenes (default 1)")
+    s.add_argument("--scenes", type=int, default=1, help="number of scenes (default %(default)s)")
     s.add_argument(
         "--config",
         type=Path,
         help="a SimConfig as JSON (any field: density, counts, speeds); flags override it",
     )
-    s.add_argument("--frames", type=int, help="frames per scene (default 20)")
-    s.add_argument("--seed", type=int, help="random seed (default 0)")
-    s.add_argument("--beams", type=int, help="LiDAR beams (default 32)")
-    s.add_argument("--azimuth-steps", type=int, help="firings per revolution (default 1800)")
+    s.add_argument("--frames", type=int, help=field_help(SimConfig, "frames"))
+    s.add_argument("--seed", type=int, help=field_help(SimConfig, "seed"))
+    s.add_argument("--beams", type=int, help=field_help(LidarConfig, "beams"))
+    s.add_argument("--azimuth-steps", type=int, help=field_help(LidarConfig, "azimuth_steps"))
     s.add_argument(
-        "--sensor", help="a named LiDAR close to a dataset's: vlp32 (default), av2, kitti"
+        "--sensor",
+        choices=sorted(SENSORS),
+        help="a named LiDAR close to a dataset's (default: the LidarConfig defaults, vlp32)",
     )
     s.add_argument(
         "--vary",
@@ -59,7 +65,7 @@ def register(sub) -> None:
 
     pl = sub.add_parser("plot", help="write a top-down picture of one frame and its flow")
     pl.add_argument("scene", type=Path)
-    pl.add_argument("--frame", type=int, default=0, help="frame index (default 0)")
+    pl.add_argument("--frame", type=int, default=0, help="frame index (default %(default)s)")
     pl.add_argument("--out", type=Path, required=True, help="output .png")
     pl.add_argument("--extent", type=float, default=50.0, help="half width of the view (m)")
     pl.add_argument(

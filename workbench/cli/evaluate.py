@@ -28,7 +28,7 @@ def register(sub) -> None:
         "--min-gt-points",
         type=int,
         default=50,
-        help="ignore ground-truth objects with fewer points (default 50)",
+        help="ignore ground-truth objects with fewer points (default %(default)s)",
     )
     p.add_argument("--json", type=Path, help="also write the metrics as JSON here")
     p.set_defaults(func=run, outputs=("json",))

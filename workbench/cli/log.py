@@ -31,7 +31,7 @@ def register(sub) -> None:
     p.add_argument("--frames", help="A:B, the frames to log (default: all)")
     add_coarse_flags(p, presets=False)
     p.add_argument("--context", type=int, default=3, help="frames labelled on each side of "
-                   "the range for DUFOMap and consensus (default 3)")  # fmt: skip
+                   "the range for DUFOMap and consensus (default %(default)s)")  # fmt: skip
     p.add_argument("--arrow-every", type=int, help=field_help(LogConfig, "arrow_every"))
     p.add_argument("--arrows", choices=field_choices(LogConfig, "arrows"),
                    help=field_help(LogConfig, "arrows"))  # fmt: skip

@@ -9,6 +9,9 @@ from semanticflow_core.errors import InputError
 
 from .common import Bar
 
+#: Validation interval when ``--val`` is given and the config sets none.
+VAL_EVERY = 250
+
 
 def register(sub) -> None:
     from semanticflow_core.train.config import PRESETS  # torch-free: the help lists them
@@ -34,7 +37,9 @@ def register(sub) -> None:
         "--val-every steps into metrics.jsonl; the best is kept as best.pt",
     )
     t.add_argument(
-        "--val-every", type=int, help="override the config's val_every (default 250 with --val)"
+        "--val-every",
+        type=int,
+        help=f"override the config's val_every (default {VAL_EVERY} with --val)",
     )
     t.add_argument(
         "--rerun",
@@ -99,7 +104,7 @@ def _config(args: argparse.Namespace):
     if getattr(args, "val_every", None) is not None:
         cfg = dataclasses.replace(cfg, val_every=args.val_every)
     elif getattr(args, "val", None) is not None and not cfg.val_every:
-        cfg = dataclasses.replace(cfg, val_every=250)
+        cfg = dataclasses.replace(cfg, val_every=VAL_EVERY)
     return cfg
 
 
@@ -113,21 +118,12 @@ def train(args: argparse.Namespace) -> int:
     cfg = _config(args)
     quiet = int(os.environ.get("RANK", "0")) != 0
     live = None if quiet or args.rerun is None else _live_view(args, cfg)
-    bar = None  # opened at the first step: a run refused before it prints only its error
-
-    def progress(step: int, total: int, logs: dict) -> None:
-        nonlocal bar
-        if bar is None and not quiet:
-            bar = tqdm(total=total, initial=step - 1, desc=f"train {cfg.preset}", unit="step")
-        if bar is not None:
-            bar.n = step
-            bar.set_postfix(
-                {k: f"{v:.3f}" for k, v in logs.items() if k not in ("step", "seconds")},
-                refresh=True,
-            )
+    bar = None if quiet else Bar(f"train {cfg.preset}", unit="step", leave=True)
 
     def both(step: int, total: int, logs: dict) -> None:
-        progress(step, total, logs)
+        if bar is not None:
+            terms = {k: f"{v:.3f}" for k, v in logs.items() if k not in ("step", "seconds")}
+            bar(step, total, terms)
         if live is not None:
             live.progress(step, total, logs)
 

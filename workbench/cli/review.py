@@ -37,7 +37,9 @@ def register(sub) -> None:
     p.add_argument("--pred", type=Path, help="predictions file (semanticflow infer)")
     p.add_argument("--frames", help="A:B, the frames to review (default: all)")
     p.add_argument("--config", type=Path, help="a ReviewConfig as JSON (thresholds)")
-    p.add_argument("--top", type=int, default=20, help="entries and frames to print (default 20)")
+    p.add_argument(
+        "--top", type=int, default=20, help="entries and frames to print (default %(default)s)"
+    )
     p.add_argument("--json", type=Path, help="write the whole report as JSON here")
     p.set_defaults(func=run, outputs=("json",))
 

@@ -23,8 +23,8 @@ def register(sub) -> None:
     p.add_argument(
         "--data", type=Path, default=Path("sample_logs"), help="folder of scene files (.h5)"
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8501, help="port to serve on (default 8501)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default %(default)s)")
+    p.add_argument("--port", type=int, default=8501, help="port to serve on (default %(default)s)")
     p.set_defaults(func=run)
 
 

@@ -20,15 +20,18 @@ def register(sub) -> None:
     p.add_argument(
         "--labels", type=Path, help="a label sidecar (default: coarse labels computed on the fly)"
     )
-    p.add_argument("--frame", type=int, default=0, help="the frame shown first (default 0)")
+    p.add_argument(
+        "--frame", type=int, default=0, help="the frame shown first (default %(default)s)"
+    )
     p.add_argument(
         "--context",
         type=int,
         default=2,
-        help="frames each side the coarse stage sees when it labels on the fly (default 2)",
+        help="frames each side the coarse stage sees when it labels on the fly "
+        "(default %(default)s)",
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8080, help="port to listen on (default 8080)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default %(default)s)")
+    p.add_argument("--port", type=int, default=8080, help="port to listen on (default %(default)s)")
     p.set_defaults(func=run)
 
 
