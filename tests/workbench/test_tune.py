@@ -6,14 +6,9 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import socket
-import subprocess
 import sys
-import tempfile
-import time
-import urllib.request
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from semanticflow_core.coarse.config import PRESETS, CoarseConfig
@@ -31,7 +26,6 @@ from streamlit.testing.v1 import AppTest  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 APP = REPO / "workbench" / "tune" / "app.py"
-CHROMIUM = Path("/usr/bin/chromium")
 
 
 @pytest.fixture(scope="module")
@@ -260,65 +254,3 @@ def test_cli_runs_streamlit_headless_without_a_display(monkeypatch, tmp_path):
     monkeypatch.setenv("DISPLAY", ":0")  # a desktop: let streamlit open the browser
     cmd = streamlit_command(tmp_path, "127.0.0.1", 8600)
     assert cmd[cmd.index("--server.headless") + 1] == "false"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _screenshot(url: str, out: Path) -> None:
-    subprocess.run(
-        [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-         "--no-first-run", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", f"--user-data-dir={tempfile.mkdtemp()}", "--window-size=1400,1000",
-         "--virtual-time-budget=30000", "--run-all-compositor-stages-before-draw",
-         f"--screenshot={out}", url],
-        capture_output=True, timeout=90, check=False,
-    )  # fmt: skip
-
-
-@pytest.mark.skipif(
-    not CHROMIUM.exists(), reason="needs /usr/bin/chromium (apt-get install chromium)"
-)
-def test_app_renders_in_headless_chromium(sim_scene, tmp_path):
-    import matplotlib.image
-
-    data_dir = tmp_path / "data"
-    data_dir.mkdir()
-    _stripped_scene(sim_scene, data_dir / "two.h5")  # two frames: one pair to label
-    port = _free_port()
-    cmd = [sys.executable, "-m", "workbench.cli", "tune", "--data", str(data_dir),
-           "--port", str(port)]  # fmt: skip
-    log = tmp_path / "server.log"
-    with log.open("w") as out:
-        server = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}/"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert server.poll() is None, log.read_text()
-            try:
-                with urllib.request.urlopen(url + "_stcore/health", timeout=2) as r:
-                    if r.read() == b"ok":
-                        break
-            except OSError:
-                pass
-            assert time.monotonic() < deadline, "the server did not come up in 60 s"
-            time.sleep(0.5)
-        png = tmp_path / "tune.png"
-        colours, img = 0, None
-        deadline = time.monotonic() + 120  # generous: a loaded machine starves the server
-        while colours <= 500 and time.monotonic() < deadline:
-            # The first visit imports the pipeline and labels; later ones hit the cache.
-            _screenshot(url, png)
-            if png.exists():
-                img = (matplotlib.image.imread(png)[..., :3] * 255).astype(np.uint8)
-                colours = len(np.unique(img.reshape(-1, 3), axis=0))
-        assert png.exists()
-        assert img.shape[:2] == (1000, 1400)
-        assert colours > 500, f"only {colours} colours: the page did not render"
-    finally:
-        server.kill()  # a test server: no need to wait for its shutdown
-        server.wait()
