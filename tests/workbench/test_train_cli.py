@@ -147,3 +147,29 @@ def test_bench_prints_table_3_from_ablation_checkpoints(trained, tmp_path):
     assert "Table 3: loss ablation" in res.stdout and "| tiny | 1 | 2 |" in res.stdout
     (row,) = json.loads((tmp_path / "t.json").read_text())["ablation"]
     assert row["method"] == "tiny" and row["three_way"] is not None
+
+
+def test_select_scores_every_checkpoint_and_exports_the_best(trained, tmp_path):
+    from semanticflow_core.train.checkpoint import load_checkpoint
+
+    out, js = tmp_path / "best.pt", tmp_path / "sel.json"
+    res = run("select", trained / "run", "--val", trained / "scene.h5", "--pairs", "1",
+              "--out", out, "--json", js)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(js.read_text())
+    steps = [c["step"] for c in doc["candidates"]]
+    assert steps == [1, 2]
+    best = min(doc["candidates"], key=lambda c: c["val/three_way"])
+    assert doc["best"] == best["path"] and doc["key"] == "val/three_way"
+    state = load_checkpoint(out)
+    assert state["step"] == best["step"] and state["optimizer"] is None
+    table = [ln for ln in res.stdout.splitlines() if "ckpt_" in ln and "<- best" in ln]
+    assert len(table) == 1 and f"{best['val/three_way']:.4f}" in table[0]
+    # refused before any scoring, nothing written
+    _one_line_error(run("select", trained / "run", "--val", trained / "scene.h5",
+                        "--out", tmp_path), "is a folder")  # fmt: skip
+    _one_line_error(run("select", trained, "--val", trained / "scene.h5", "--out",
+                        tmp_path / "x.pt"), "without periodic checkpoints")  # fmt: skip
+    _one_line_error(run("select", trained / "run", "--val", trained / "scene.h5", "--pairs",
+                        "-1", "--out", tmp_path / "x.pt"), "--pairs")  # fmt: skip
+    assert not (tmp_path / "x.pt").exists()

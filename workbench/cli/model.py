@@ -1,10 +1,11 @@
-"""``semanticflow train`` and ``semanticflow infer``."""
+"""``semanticflow train``, ``infer``, ``select``, ``export-checkpoint`` and ``curves``."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from semanticflow_core.config import field_choices
 from semanticflow_core.errors import InputError
 
 from .common import Bar
@@ -14,7 +15,7 @@ VAL_EVERY = 250
 
 
 def register(sub) -> None:
-    from semanticflow_core.train.config import PRESETS  # torch-free: the help lists them
+    from semanticflow_core.train.config import PRESETS, TrainConfig  # torch-free
 
     t = sub.add_parser("train", help="train SemanticFlow (self-supervised or supervised)")
     t.add_argument("--data", type=Path, required=True, help="a scene file or a folder of them")
@@ -78,6 +79,30 @@ def register(sub) -> None:
     e.add_argument("src", type=Path)
     e.add_argument("dst", type=Path)
     e.set_defaults(func=export, outputs=("dst",))
+
+    sel = sub.add_parser(
+        "select",
+        help="score runs' saved checkpoints on validation scenes and export the best",
+        description="Scores every ckpt_*.pt of the run folders (or the checkpoint files) "
+        "given with training's validation scores and exports the lowest --key to --out.",
+    )
+    sel.add_argument("runs", type=Path, nargs="+", help="run folders or checkpoint files")
+    sel.add_argument(
+        "--val", type=Path, required=True, help="validation scenes with ground truth (folder)"
+    )
+    sel.add_argument("--out", type=Path, required=True, help="the best checkpoint, exported")
+    sel.add_argument(
+        "--key",
+        choices=field_choices(TrainConfig, "select_by"),
+        default=TrainConfig().select_by,
+        help="the score that picks (lower is better; default %(default)s)",
+    )
+    sel.add_argument(
+        "--pairs", type=int, default=3, help="first pairs per scene, 0 = all (default %(default)s)"
+    )
+    sel.add_argument("--json", type=Path, help="also write every candidate's scores here")
+    sel.add_argument("--device", default="cpu")
+    sel.set_defaults(func=select, outputs=("out", "json"))
 
     c = sub.add_parser("curves", help="draw training runs' learning curves into a PNG")
     c.add_argument("runs", type=Path, nargs="+", help="run folders (with metrics.jsonl)")
@@ -218,6 +243,42 @@ def export(args: argparse.Namespace) -> int:
 
     out = export_checkpoint(args.src, args.dst)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def select(args: argparse.Namespace) -> int:
+    import json
+
+    from semanticflow_core.atomic import atomic_path
+    from semanticflow_core.data.scene import scene_files
+    from semanticflow_core.train.checkpoint import export_checkpoint
+    from semanticflow_core.train.select import candidates, select_checkpoint
+
+    if args.pairs < 0:
+        raise InputError("--pairs", f"must be 0 (all) or more, got {args.pairs}")
+    paths = candidates(args.runs)
+    scenes = scene_files(args.val)
+    bar = Bar("select", unit="checkpoint")
+    try:
+        sel = select_checkpoint(paths, scenes, args.key, args.pairs, args.device, progress=bar)
+    finally:
+        bar.close()
+    cols = ("three_way", "bs", "fs", "fd", "dynamic_iou", "pq", "f1")
+    width = max(len(str(c.path)) for c in sel.candidates)
+    print(f"{'checkpoint':<{width}}  {'step':>6}  " + "  ".join(f"{c:>11}" for c in cols))
+    for c in sel.candidates:
+        mark = "  <- best" if c is sel.best else ""
+        vals = "  ".join(f"{c.scores[f'val/{k}']:>11.4f}" for k in cols)
+        print(f"{str(c.path):<{width}}  {c.step:>6}  {vals}{mark}")
+    out = export_checkpoint(sel.best.path, args.out)
+    if args.json is not None:
+        rows = [{"path": str(c.path), "step": c.step, **c.scores} for c in sel.candidates]
+        doc = {"key": f"val/{sel.key}", "val": [str(s) for s in scenes], "pairs": args.pairs,
+               "best": str(sel.best.path), "candidates": rows}  # fmt: skip
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    best = sel.best.scores[f"val/{sel.key}"]
+    print(f"best: {sel.best.path} (step {sel.best.step}, val/{sel.key} {best:.4f}); wrote {out}")
     return 0
 
 

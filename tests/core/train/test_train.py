@@ -171,3 +171,20 @@ def test_validation_lines_and_best_checkpoint(data, tmp_path):
     )
     with pytest.raises(InputError, match="select_by"):
         dataclasses.replace(cfg, select_by="pq")
+    # Selection after training scores the saved ckpt_*.pt the same way: on the same
+    # scenes it reproduces the validation lines and picks the same step as best.pt.
+    from semanticflow_core.train.select import candidates, select_checkpoint
+
+    paths = candidates([out])
+    assert [p.name for p in paths] == ["ckpt_000002.pt", "ckpt_000004.pt"]
+    sel = select_checkpoint(paths, [data / "scene.h5"], "three_way", pairs=1)
+    for row, c in zip(val, sel.candidates, strict=True):
+        assert c.step == row["step"]
+        assert c.scores["val/three_way"] == pytest.approx(row["val/three_way"], rel=1e-6)
+    assert sel.best.step == best["step"]
+    fd = select_checkpoint(paths, [data / "scene.h5"], "fd", pairs=1)
+    assert fd.best.step == min(val, key=lambda r: r["val/fd"])["step"]
+    with pytest.raises(InputError, match="unknown 'pq'"):
+        select_checkpoint(paths, [data / "scene.h5"], "pq")
+    with pytest.raises(InputError, match="without periodic checkpoints"):
+        candidates([data])
