@@ -2,12 +2,15 @@
 
 Viser silently moves to the next port when the one asked for is taken, and Streamlit
 fails deep inside its start-up; both viewers check here first, so a taken port or a
-bad host is one line and exit 2.
+bad host is one line and exit 2. Neither server has authentication, so a host beyond
+loopback gets a warning line.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import socket
+import warnings
 
 from semanticflow_core.errors import InputError
 
@@ -31,3 +34,20 @@ def check_port(host: str, port: int) -> None:
             s.bind(addr)
         except OSError as e:
             raise InputError(f"{host}:{port}", f"port already in use ({e.strerror})") from None
+
+
+def warn_if_exposed(host: str) -> bool:
+    """Warn (one line) when ``host`` is not a loopback address: the viewers have no
+    authentication, so whoever reaches it can use them. True when it warned."""
+    try:
+        addrs = {info[4][0] for info in socket.getaddrinfo(host, None)}
+        loopback = all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
+    except (socket.gaierror, ValueError):
+        loopback = False
+    if not loopback:
+        warnings.warn(
+            f"--host {host}: the server is reachable beyond this machine and has no "
+            "authentication; anyone who can reach it can see the data and drive the app",
+            stacklevel=2,
+        )
+    return not loopback

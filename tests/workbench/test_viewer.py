@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import socket
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -204,6 +205,29 @@ def test_cli_refuses_a_port_in_use(sim_scene):
         s.listen()
         port = s.getsockname()[1]
         _one_line_error(run("view", sim_scene, "--port", port), f"127.0.0.1:{port}", "in use")
+
+
+def test_a_host_beyond_loopback_warns_that_there_is_no_authentication(sim_scene):
+    from workbench.ports import warn_if_exposed
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # loopback: no warning at all
+        assert not warn_if_exposed("127.0.0.1") and not warn_if_exposed("localhost")
+    with pytest.warns(UserWarning, match="no authentication"):
+        assert warn_if_exposed("0.0.0.0")
+    with socket.socket() as s:  # the warning comes first, then the refusal
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("0.0.0.0", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        res = run("view", sim_scene, "--host", "0.0.0.0", "--port", port)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 2, res.stderr
+    assert (
+        lines[0].startswith("semanticflow: warning: --host 0.0.0.0")
+        and "authentication" in lines[0]
+    )
+    assert lines[1].startswith("semanticflow: error: 0.0.0.0:") and "in use" in lines[1]
 
 
 def test_a_checkpoint_of_another_preset_is_one_line(sim_scene, tmp_path, capsys):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
-from ..ports import check_port
+from ..ports import check_port, warn_if_exposed
 
 APP = Path(__file__).resolve().parent.parent / "tune" / "app.py"
 
@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from ..tune.compute import scene_files
 
     scene_files(args.data)  # a missing folder or one without scenes: fail before starting
+    warn_if_exposed(args.host)
     check_port(args.host, args.port)
     if importlib.util.find_spec("streamlit") is None or importlib.util.find_spec("plotly") is None:
         raise InputError(

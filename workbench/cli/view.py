@@ -38,10 +38,11 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from semanticflow_core.data import open_scene
 
-    from ..ports import check_port
+    from ..ports import check_port, warn_if_exposed
     from ..viewer.server import import_viser
 
     import_viser()
+    warn_if_exposed(args.host)
     check_port(args.host, args.port)  # before the slow loading, so a taken port fails fast
     if args.context < 0:
         raise InputError("--context", f"must be >= 0, got {args.context}")
