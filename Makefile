@@ -54,19 +54,25 @@ sample-logs: $(STAMP)
 # Retrains the shipped checkpoints/tiny.pt: 64 simulated scenes of 8 frames with the
 # default street and sensor (training seeds, family 11000), pseudo-labelled, then 4500
 # self-supervised steps of the tiny network (with its cost volume) validated every 250 on
-# 3 scenes of family 12000, the best validation checkpoint exported (about 78 minutes of
-# training on 2 CPU cores, after about 8 minutes of pseudo-labels). Interrupted? Run it
-# again: simulation, labels and training resume.
+# 3 scenes of family 12000 (about 78 minutes of training on 2 CPU cores, after about 8
+# minutes of pseudo-labels); then every saved checkpoint is scored on 48 more validation
+# scenes of family 12000 and the best exported (`semanticflow select`, about 5 minutes;
+# it picks step 4000, what best.pt holds, byte-identical to the shipped file).
+# Interrupted? Run it again: simulation, labels and training resume.
 TRAIN_DATA := runs/learning/train_11000_64x8
 VAL_DATA := runs/learning/val_12000_3x8
+SELECT_DATA := runs/learning/val_12100_12x8 runs/learning/val_12200_36x8
 checkpoint: $(STAMP)
 	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
+	$(BIN)/semanticflow simulate runs/learning/val_12100_12x8 --scenes 12 --frames 8 --seed 12100
+	$(BIN)/semanticflow simulate runs/learning/val_12200_36x8 --scenes 36 --frames 8 --seed 12200
 	$(BIN)/semanticflow label $(TRAIN_DATA)/scene_???.h5
 	if [ -f runs/tiny_shipped/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --data $(TRAIN_DATA) --val $(VAL_DATA) --preset tiny \
 	  --steps 4500 --out runs/tiny_shipped $$R
-	$(BIN)/semanticflow export-checkpoint runs/tiny_shipped/best.pt checkpoints/tiny.pt
+	$(BIN)/semanticflow select runs/tiny_shipped --val $(SELECT_DATA) \
+	  --out checkpoints/tiny.pt --json runs/tiny_shipped/select.json
 
 # The recipe of the shipped-model issue (docs/model.md, "The recipe"), into
 # checkpoints/tiny_varied.pt: 80 varied scenes of 6 frames (family 11000; sensors

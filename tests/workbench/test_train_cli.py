@@ -165,6 +165,15 @@ def test_select_scores_every_checkpoint_and_exports_the_best(trained, tmp_path):
     assert state["step"] == best["step"] and state["optimizer"] is None
     table = [ln for ln in res.stdout.splitlines() if "ckpt_" in ln and "<- best" in ln]
     assert len(table) == 1 and f"{best['val/three_way']:.4f}" in table[0]
+    # several --val sources are pooled: the same scene twice scores the same
+    twice = tmp_path / "twice.json"
+    res = run("select", trained / "run", "--val", trained / "scene.h5", trained / "scene.h5",
+              "--pairs", "1", "--out", tmp_path / "b2.pt", "--json", twice)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    doc2 = json.loads(twice.read_text())
+    assert len(doc2["val"]) == 2 and doc2["best"] == doc["best"]
+    for a, b in zip(doc["candidates"], doc2["candidates"], strict=True):
+        assert a["val/three_way"] == pytest.approx(b["val/three_way"], rel=1e-6)
     # refused before any scoring, nothing written
     _one_line_error(run("select", trained / "run", "--val", trained / "scene.h5",
                         "--out", tmp_path), "is a folder")  # fmt: skip

@@ -88,7 +88,11 @@ def register(sub) -> None:
     )
     sel.add_argument("runs", type=Path, nargs="+", help="run folders or checkpoint files")
     sel.add_argument(
-        "--val", type=Path, required=True, help="validation scenes with ground truth (folder)"
+        "--val",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="validation scenes with ground truth (files or folders, pooled)",
     )
     sel.add_argument("--out", type=Path, required=True, help="the best checkpoint, exported")
     sel.add_argument(
@@ -257,7 +261,7 @@ def select(args: argparse.Namespace) -> int:
     if args.pairs < 0:
         raise InputError("--pairs", f"must be 0 (all) or more, got {args.pairs}")
     paths = candidates(args.runs)
-    scenes = scene_files(args.val)
+    scenes = [s for v in args.val for s in scene_files(v)]
     bar = Bar("select", unit="checkpoint")
     try:
         sel = select_checkpoint(paths, scenes, args.key, args.pairs, args.device, progress=bar)
