@@ -28,7 +28,7 @@ SAMPLE = REPO / "sample_logs" / "scene_000.h5"
 TIMEOUT_MS = 180_000
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")  # closed after each module: idle, it still costs CPU
 def browser():
     if not CHROMIUM.exists():
         pytest.skip("needs /usr/bin/chromium (apt-get install chromium; .ci/run does)")
