@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from ..data import checks
 from ..data.scene import Scene, SceneWriter, frame_where
 from ..errors import InputError
 from .config import CoarseConfig
@@ -108,11 +109,12 @@ class LabelsFile:
         with h5py.File(self.path, "r") as f:
             g = f[str(self.timestamps[i])]
             where = frame_where(self.path, i % len(self.timestamps), self.timestamps[i])
-            try:
-                dufo = g["dufo"][()].astype(np.uint8)
-                cluster = g["cluster"][()].astype(np.int32)
-            except KeyError as e:
-                raise InputError(where, f"missing {e}") from None
+            for key in ("dufo", "cluster"):
+                if key not in g:
+                    raise InputError(where, f"missing '{key}'")
+            dufo = checks.as_dtype(where, "dufo", g["dufo"], np.uint8)
+            if dufo.ndim != 1:
+                raise InputError(where, f"'dufo' must have shape (N,), got {dufo.shape}")
             n = len(dufo)
             if expected_points is not None and n != expected_points:
                 raise InputError(
@@ -120,18 +122,21 @@ class LabelsFile:
                     f"{n} labels but the scene frame has {expected_points} "
                     "points (labels of another scene?)",
                 )
-            get = lambda k, d: g[k][()] if k in g else d  # noqa: E731
-            source = get("ego_source", b"")
+            cluster = checks.per_point(where, "cluster", g["cluster"], n, np.int32)
+            opt = lambda k, d: g[k] if k in g else d  # noqa: E731
+            em = opt("ego_motion", None)
             return FrameLabels(
                 timestamp_ns=self.timestamps[i],
-                ground=get("ground", np.zeros(n, bool)),
+                ground=checks.per_point(where, "ground", opt("ground", np.zeros(n, bool)), n, bool),
                 dufo=dufo,
-                cluster_raw=get("cluster_raw", cluster).astype(np.int32),
+                cluster_raw=checks.per_point(
+                    where, "cluster_raw", opt("cluster_raw", cluster), n, np.int32
+                ),
                 cluster=cluster,
-                ego_motion=get("ego_motion", None),
-                ego_source=source.decode() if isinstance(source, bytes) else str(source),
-                icp_fitness=float(get("icp_fitness", np.nan)),
-                icp_rmse=float(get("icp_rmse", np.nan)),
+                ego_motion=None if em is None else checks.matrix4(where, "ego_motion", em),
+                ego_source=checks.text(opt("ego_source", b"")),
+                icp_fitness=checks.scalar(where, "icp_fitness", opt("icp_fitness", np.nan)),
+                icp_rmse=checks.scalar(where, "icp_rmse", opt("icp_rmse", np.nan)),
             )
 
 

@@ -20,6 +20,9 @@ from ..geometry import inv_se3, transform_points
 DYNAMIC_SPEED_MPS = 0.5
 
 _PER_POINT = ("ground_mask", "intensity", "flow", "flow_valid", "category", "instance_id")
+#: Coordinates beyond this (m) are not a LiDAR's: a corrupt file, and squared they
+#: overflow float32 in the distance computations downstream.
+MAX_COORD_M = 1e5
 
 
 @dataclass(frozen=True)
@@ -74,10 +77,21 @@ class Frame:
         bad = ~np.isfinite(p).all(axis=1)
         if bad.any():
             raise InputError(source, f"{int(bad.sum())} points have NaN or Inf coordinates")
+        far = np.abs(p).max(axis=1) > MAX_COORD_M
+        if far.any():
+            raise InputError(
+                source,
+                f"{int(far.sum())} points lie beyond {MAX_COORD_M:g} m (corrupt coordinates?)",
+            )
         n = p.shape[0]
         for name in _PER_POINT:
             a = getattr(self, name)
-            if a is not None and a.shape[0] != n:
+            if a is None:
+                continue
+            if a.ndim != (2 if name == "flow" else 1):
+                want = "(N, 3)" if name == "flow" else "(N,)"
+                raise InputError(source, f"'{name}' must have shape {want}, got {a.shape}")
+            if a.shape[0] != n:
                 raise InputError(source, f"'{name}' has {a.shape[0]} rows but there are {n} points")
         if self.flow is not None:
             if self.flow.shape != (n, 3):

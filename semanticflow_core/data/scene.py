@@ -24,6 +24,7 @@ import numpy as np
 
 from ..atomic import atomic_path
 from ..errors import InputError
+from . import checks
 from .frame import Frame, FramePair
 
 # file key -> (Frame field, dtype)
@@ -110,7 +111,11 @@ class Scene:
 
     def num_points(self, i: int) -> int:
         """Point count of frame ``i`` from the dataset's shape, without reading it."""
-        return int(self._lidar_group(i)["lidar"].shape[0])
+        lidar = self._lidar_group(i)["lidar"]
+        if not isinstance(lidar, h5py.Dataset) or len(lidar.shape or ()) != 2:
+            shape = getattr(lidar, "shape", None)
+            raise InputError(self._where(i), f"points must have shape (N, 3), got {shape}")
+        return int(lidar.shape[0])
 
     def has_key(self, i: int, key: str) -> bool:
         return key in self._group(i)
@@ -140,17 +145,16 @@ class Scene:
             if only is not None and key != "lidar" and key not in only:
                 continue
             if key in g:
-                try:
-                    values[field] = np.asarray(g[key][()], dtype=dtype)
-                except (OSError, ValueError, TypeError) as e:
-                    raise InputError(where, f"cannot read '{key}' ({_short(e)})") from None
+                values[field] = checks.as_dtype(where, key, g[key], dtype)
         frame = Frame(timestamp_ns=self.timestamps[i], **values)
         return frame.validate(where)
 
     def ego_motion(self, i: int) -> np.ndarray | None:
         """Stored ``ego_motion`` of frame ``i`` (t -> t+1), or None."""
         g = self._group(i)
-        return np.asarray(g["ego_motion"][()], dtype=np.float64) if "ego_motion" in g else None
+        if "ego_motion" not in g:
+            return None
+        return checks.matrix4(self._where(i), "ego_motion", g["ego_motion"])
 
     def pair(self, i: int) -> FramePair:
         """Frames ``i`` and ``i + 1``; ego motion stored, else from the poses, else None."""

@@ -145,11 +145,46 @@ def test_bad_frames_name_file_and_frame(tmp_path):
         ),
         "nolidar": ({"10": {"pose": np.eye(4)}}, "missing the 'lidar' dataset"),
         "shape": ({"10": {"lidar": np.zeros((4, 4))}}, r"shape \(N, 3\)"),
+        # found by fuzzing (tests/core/data/test_fuzz_readers.py): each was a traceback
+        "scalar": (
+            {"10": {"lidar": np.float32(3.0)}},
+            r"points must have shape \(N, 3\), got \(\)",
+        ),
+        "bytes": ({"10": {"lidar": b"abc"}}, "cannot read 'lidar'"),
+        "huge": (
+            {"10": {"lidar": np.full((4, 3), 1e30, np.float32)}},
+            "4 points lie beyond 100000 m",
+        ),
+        "scalar_mask": (
+            {"10": {"lidar": np.zeros((4, 3)), "ground_mask": np.bool_(True)}},
+            r"'ground_mask' must have shape \(N,\), got \(\)",
+        ),
+        "nan_category": (
+            {"10": {"lidar": np.zeros((4, 3)), "flow_category_indices": np.full(4, np.nan)}},
+            r"'flow_category_indices' must hold whole numbers in 0..255 \(4 values do not\)",
+        ),
+        "wide_category": (
+            {"10": {"lidar": np.zeros((4, 3)), "flow_category_indices": np.full(4, 300)}},
+            "whole numbers in 0..255",
+        ),
+        "flat_flow": (
+            {"10": {"lidar": np.zeros((4, 3)), "flow": np.zeros(12, np.float32)}},
+            r"'flow' must have shape \(N, 3\), got \(12,\)",
+        ),
     }
     for name, (groups, message) in cases.items():
         s = open_scene(_raw(tmp_path / f"{name}.h5", groups))
         with pytest.raises(InputError, match=message):
             s.frame(0)
+    for name in ("scalar", "bytes"):  # counted without reading, as `info` does
+        with pytest.raises(InputError, match=rf"{name}.h5 \[frame 0, t=10\]: points must"):
+            open_scene(tmp_path / f"{name}.h5").num_points(0)
+    ego = _raw(tmp_path / "ego.h5", {
+        "10": {"lidar": np.zeros((4, 3)), "ego_motion": np.zeros((3, 3))},
+        "20": {"lidar": np.zeros((4, 3))},
+    })  # fmt: skip
+    with pytest.raises(InputError, match=r"ego.h5 \[frame 0, t=10\]: ego_motion must be"):
+        open_scene(ego).pair(0)
     with pytest.raises(InputError, match="'abc' is not a nanosecond timestamp"):
         open_scene(_raw(tmp_path / "names.h5", {"abc": {"lidar": np.zeros((2, 3))}}))
 
