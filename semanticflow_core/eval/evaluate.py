@@ -24,6 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..data import checks
 from ..data.scene import Scene, frame_name
 from ..errors import InputError
 from .flow import (
@@ -132,21 +133,29 @@ def read_prediction(
     if key not in f:
         raise InputError(path, f"no prediction for {name}")
     g = f[key]
+    if not isinstance(g, h5py.Group):
+        raise InputError(path, f"{name}: '{key}' is not a group of predictions")
     seg, conf = ("instance", "instance_score") if "instance" in g else ("label", "label_score")
-    try:
-        flow = np.asarray(g["flow"][()], np.float32)
-        label = np.asarray(g[seg][()], np.int64)
-    except KeyError as e:
-        raise InputError(path, f"{name} lacks {e}") from None
+    where = f"{path} [{name}]"
+    for k in ("flow", seg):
+        if k not in g:
+            raise InputError(path, f"{name} lacks '{k}'")
+    flow = checks.as_dtype(where, "flow", g["flow"], np.float32)
+    label = checks.as_dtype(where, seg, g[seg], np.int64)
     if flow.shape != (n, 3) or label.shape != (n,):
         raise InputError(
             path,
-            f"{name}: prediction for {len(flow)} points, the scene "
+            f"{name}: prediction for {len(flow) if flow.ndim else 0} points, the scene "
             f"frame has {n} (predictions of another scene?)",
         )
-    score = np.asarray(g[conf][()], np.float64) if conf in g else np.ones(n)
+    if not np.isfinite(flow).all():
+        raise InputError(path, f"{name}: {int((~np.isfinite(flow)).any(axis=1).sum())} "
+                         "predicted flows are NaN or Inf")  # fmt: skip
+    score = checks.as_dtype(where, conf, g[conf], np.float64) if conf in g else np.ones(n)
     if score.shape != (n,):
         raise InputError(path, f"{name}: {conf} has shape {score.shape}, not ({n},)")
+    if not np.isfinite(score).all():
+        raise InputError(path, f"{name}: {conf} has NaN or Inf values")
     return flow, label, score
 
 

@@ -135,3 +135,43 @@ def test_any_label_file_reads_or_fails_with_one_input_error(tmp_path, frames):
             assert lab.ego_motion is None or np.isfinite(lab.ego_motion).all()
     except InputError as e:
         assert str(path) in str(e), e
+
+
+PRED_KEYS = ("flow", "label", "label_score", "instance", "instance_score", "extra")
+
+
+@st.composite
+def prediction_groups(draw):
+    n = draw(st.integers(1, 5))
+    keys = draw(st.sets(st.sampled_from(PRED_KEYS), max_size=6))
+    if draw(st.integers(0, 3)):  # mostly a plausible flow and label
+        data = {"flow": np.zeros((n, 3), np.float32), "label": np.zeros(n, np.int32)}
+        keys -= {"flow", "label"}
+    else:
+        data = {}
+    data.update({k: draw(arrays(n)) for k in keys})
+    return n, data, draw(st.booleans())
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+          HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(prediction_groups())
+def test_any_prediction_file_reads_or_fails_with_one_input_error(tmp_path, case):
+    from semanticflow_core.eval.evaluate import read_prediction
+
+    n, data, as_group = case
+    path = tmp_path / "fuzz.pred.h5"
+    with h5py.File(path, "w") as f:
+        if as_group:
+            g = f.create_group("10")
+            for k, v in data.items():
+                g.create_dataset(k, data=v)
+        else:  # a dataset where the frame's group should be
+            f.create_dataset("10", data=np.zeros(3))
+    try:
+        with h5py.File(path, "r") as f:
+            flow, label, score = read_prediction(f, 10, n, path, 0)
+        assert flow.shape == (n, 3) and label.shape == score.shape == (n,)
+        assert np.isfinite(flow).all() and np.isfinite(score).all()
+    except InputError as e:
+        assert str(path) in str(e), e
