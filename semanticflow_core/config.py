@@ -159,8 +159,12 @@ def _check_type(name: str, value: Any, hint: Any) -> None:
         if ok and args:
             for v in value:
                 _check_type(name, v, args[0])
+    elif isinstance(hint, type) and issubclass(hint, Config):
+        ok = isinstance(value, hint)  # its own fields were checked when it was made
+        if not ok:  # from JSON: a nested config must be an object of its fields
+            raise InputError(name, f"must be an object of {hint.__name__} fields, got {value!r}")
     else:
-        return  # nested configs and unions check themselves
+        return  # unions check themselves
     if not ok:
         kind = getattr(hint, "__name__", str(hint))
         raise InputError(name, f"must be {kind}, got {value!r}")

@@ -178,3 +178,11 @@ def test_bad_config_files(tmp_path):
     )
     bad.write_text("{not json")
     _one_line_error(run("simulate", tmp_path / "o", "--config", bad), "not valid JSON")
+    # found by tests/core/test_fuzz_config.py: a null section loaded, then crashed later
+    bad.write_text('{"lidar": null}')
+    _one_line_error(
+        run("simulate", tmp_path / "o", "--config", bad),
+        "bad.json",
+        "SimConfig.lidar: must be an object of LidarConfig fields, got None",
+    )
+    assert not (tmp_path / "o").exists()
