@@ -61,20 +61,39 @@ def load_checkpoint(path: str | Path, preset: str | None = None) -> dict[str, An
             f"checkpoint format {state.get('format_version')} is not "
             f"{FORMAT_VERSION} (made by semanticflow {state.get('version')})",
         )
+    kinds = {"preset": str, "config": dict, "model": dict, "step": int}
+    for key, kind in kinds.items():
+        if not isinstance(state.get(key), kind) or isinstance(state.get(key), bool):
+            got = "missing" if key not in state else type(state[key]).__name__
+            raise InputError(
+                path, f"a damaged checkpoint: '{key}' should be {kind.__name__}, {got}"
+            )
+    if not all(isinstance(t, torch.Tensor) for t in state["model"].values()):
+        raise InputError(path, "a damaged checkpoint: its weights are not all tensors")
     if preset is not None and state["preset"] != preset:
         raise InputError(path, f"checkpoint is from preset {state['preset']!r}, not {preset!r}")
     return state
+
+
+def checkpoint_config(state: dict[str, Any], path: str | Path) -> TrainConfig:
+    """The TrainConfig a loaded checkpoint holds; a damaged one is an error naming ``path``."""
+    try:
+        return TrainConfig.from_dict(state["config"], source=str(path))
+    except InputError as e:
+        raise InputError(path, f"its config: {e}") from None
+    except TypeError as e:
+        raise InputError(path, f"its config: bad value ({e})") from None
 
 
 def load_model(
     path: str | Path, device: str | torch.device = "cpu", preset: str | None = None
 ) -> tuple[SemanticFlowNet, TrainConfig, dict]:
     state = load_checkpoint(path, preset)
-    cfg = TrainConfig.from_dict(state["config"], source=str(path))
+    cfg = checkpoint_config(state, path)
     model = SemanticFlowNet(cfg.model)
     try:
         model.load_state_dict(state["model"])
-    except RuntimeError:
+    except (RuntimeError, TypeError, ValueError):
         raise InputError(path, "its weights do not fit the network its config describes") from None
     return model.to(device).eval(), cfg, state
 

@@ -32,7 +32,7 @@ from ..data.scene import scene_files
 from ..errors import InputError
 from ..losses.terms import loss_terms, total
 from ..model.network import SemanticFlowNet
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import checkpoint_config, load_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .data import TrainingPairs, pack, prepare_labels
 from .pair_cache import cache_folder, prepare_pairs
@@ -124,7 +124,7 @@ def train(
         state = load_checkpoint(last, preset=cfg.preset)
         # Compare configs, not digests: a config saved before a field existed reads back
         # with that field's default, and is the same run.
-        if TrainConfig.from_dict(state["config"], source=str(last)) != cfg:
+        if checkpoint_config(state, last) != cfg:
             raise InputError(cfg_path, "the run was made with another config; resume with it")
         start = state["step"]
     elif last.exists():
@@ -261,7 +261,7 @@ def train(
 def initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor]:
     """The weights of ``cfg.init``, refused unless its network is ``cfg.model``."""
     state = load_checkpoint(cfg.init)
-    theirs = TrainConfig.from_dict(state["config"], source=cfg.init).model
+    theirs = checkpoint_config(state, cfg.init).model
     if theirs != cfg.model:
         raise InputError(cfg.init, "its network is not the one this run trains (--init)")
     return state["model"]
