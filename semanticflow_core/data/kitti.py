@@ -39,6 +39,8 @@ def _rows_3x4(path: Path, text: str) -> np.ndarray:
         raise InputError(path, "not 12 numbers per line (a KITTI 3 x 4 matrix)") from None
     if any(len(r) != 12 for r in rows):
         raise InputError(path, "not 12 numbers per line (a KITTI 3 x 4 matrix)")
+    if not np.isfinite(np.asarray(rows, dtype=np.float64)).all():
+        raise InputError(path, "holds NaN or Inf (a KITTI 3 x 4 matrix needs finite numbers)")
     out = np.tile(np.eye(4), (len(rows), 1, 1))
     if rows:
         out[:, :3, :] = np.asarray(rows).reshape(-1, 3, 4)
@@ -70,6 +72,8 @@ def read_sweep(path: Path) -> tuple[np.ndarray, np.ndarray]:
     raw = path.read_bytes()
     if len(raw) % 16:
         raise InputError(path, f"{len(raw)} bytes is not a whole number of 16-byte points")
+    if not raw:
+        raise InputError(path, "an empty sweep (0 bytes)")
     a = np.frombuffer(raw, np.float32).reshape(-1, 4)
     if not np.isfinite(a).all():
         raise InputError(path, f"{int((~np.isfinite(a).all(1)).sum())} points are not finite")
@@ -100,7 +104,12 @@ def convert_kitti(
         )
     times = seq / "times.txt"
     if times.is_file():
-        sec = np.loadtxt(times, ndmin=1)
+        try:
+            sec = np.loadtxt(times, ndmin=1, dtype=np.float64)
+        except ValueError:
+            raise InputError(times, "not one number (seconds) per line") from None
+        if sec.ndim != 1 or not np.isfinite(sec).all():
+            raise InputError(times, "not one finite number (seconds) per line")
         if len(sec) <= max(index):
             raise InputError(times, f"{len(sec)} times for sweeps up to frame {max(index)}")
         stamps = [round(float(sec[i]) * 1e9) for i in index]

@@ -55,3 +55,38 @@ def test_bad_kitti_folders(kitti_seq, tmp_path):
     with pytest.raises(InputError, match="not a whole number of 16-byte points"):
         convert_kitti(seq, tmp_path / "c.h5")
     assert not any(tmp_path.glob("*.h5"))  # nothing half-written
+
+
+def _synthetic_sequence(root):
+    """A two-sweep KITTI layout that needs no shared data: sequences/00 and poses/00.txt."""
+    seq = root / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        pts = np.hstack([rng.uniform(-20, 20, (50, 3)), rng.uniform(0, 1, (50, 1))])
+        (seq / "velodyne" / f"{i:06d}.bin").write_bytes(pts.astype(np.float32).tobytes())
+    eye = " ".join(map(str, np.eye(4)[:3].ravel()))
+    (seq / "calib.txt").write_text(f"P0: {eye}\nTr: {eye}\n")
+    (root / "poses").mkdir()
+    (root / "poses" / "00.txt").write_text(f"{eye}\n{eye}\n")
+    return seq
+
+
+def test_a_synthetic_sequence_converts_and_its_broken_parts_are_one_error(tmp_path):
+    seq = _synthetic_sequence(tmp_path / "k")
+    assert convert_kitti(seq, tmp_path / "ok.h5") == 2
+    with open_scene(tmp_path / "ok.h5") as s:
+        assert len(s) == 2 and s.timestamps == [0, DEFAULT_DT_NS]
+    (seq / "times.txt").write_text("0.0\nabc\n")
+    with pytest.raises(InputError, match=r"times.txt: not one number \(seconds\) per line"):
+        convert_kitti(seq, tmp_path / "a.h5")
+    (seq / "times.txt").unlink()
+    calib = (seq / "calib.txt").read_text()
+    (seq / "calib.txt").write_text(calib.replace("Tr: 1.0", "Tr: nan"))
+    with pytest.raises(InputError, match="calib.txt: holds NaN or Inf"):
+        convert_kitti(seq, tmp_path / "b.h5")
+    (seq / "calib.txt").write_text(calib)
+    (seq / "velodyne" / "000001.bin").write_bytes(b"")
+    with pytest.raises(InputError, match=r"000001.bin: an empty sweep"):
+        convert_kitti(seq, tmp_path / "c.h5")
+    assert sorted(p.name for p in tmp_path.glob("*.h5")) == ["ok.h5"]  # nothing half-written
