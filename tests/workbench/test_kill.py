@@ -1,0 +1,104 @@
+"""Crash safety: a command killed with SIGKILL partway (no handler runs) leaves nothing
+under its output's final name, and running it again completes; a killed ``train``
+resumes to the same weights as a run never interrupted."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[2]
+CKPT = REPO / "checkpoints" / "tiny.pt"
+TRAIN = {"steps": 8, "batch_size": 1, "checkpoint_every": 2, "loss": {"dom_points": 256}}
+
+
+def _cli(*args) -> list[str]:
+    return [sys.executable, "-m", "workbench.cli", *map(str, args)]
+
+
+def _kill_when(cmd: list[str], ready, timeout_s: float = 240) -> None:
+    """Start ``cmd``; SIGKILL it as soon as ``ready()`` is true (polled every 5 ms)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not ready():
+            assert proc.poll() is None, "it finished before it could be killed partway"
+            assert time.monotonic() < deadline, "never reached the point to kill it at"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=30) == -signal.SIGKILL
+    finally:
+        proc.kill()
+
+
+def _part(folder: Path, name: str):
+    return lambda: any(folder.glob(f".{name}.*.part"))
+
+
+@pytest.mark.parametrize("command", ["label", "infer", "log"])
+def test_a_killed_command_leaves_no_output_and_reruns(command, sim_scene, tmp_path):
+    scene = shutil.copy(sim_scene, tmp_path / "scene.h5")
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    out, args = {
+        "label": (out_dir / "s.labels.h5", ["label", scene, "--out", out_dir / "s.labels.h5"]),
+        "infer": (out_dir / "p.h5", ["infer", scene, "--checkpoint", CKPT, "--out",
+                                     out_dir / "p.h5"]),
+        "log": (out_dir / "s.rrd", ["log", scene, "--checkpoint", CKPT, "--save",
+                                    out_dir / "s.rrd"]),
+    }[command]  # fmt: skip
+    if command == "log":  # the recording streams into OUT.partial: kill once it has data
+        partial = out_dir / "s.rrd.partial"
+        ready = lambda: partial.exists() and partial.stat().st_size > 0  # noqa: E731
+    else:
+        ready = _part(out_dir, out.name)
+    _kill_when(_cli(*args), ready)
+    assert not out.exists()  # nothing under the final name
+    res = subprocess.run(_cli(*args), capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert out.exists()
+    if command != "log":
+        with h5py.File(out, "r") as f, h5py.File(scene, "r") as g:
+            assert len(f.keys()) >= len(g.keys()) - 1  # every frame (or pair) of the scene
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, map_location="cpu", weights_only=False)["model"]
+
+
+def test_a_killed_training_resumes_to_the_uninterrupted_weights(sim_scene, tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(sim_scene, data / "scene.h5")
+    (tmp_path / "cfg.json").write_text(json.dumps(TRAIN))
+    train = ["train", "--data", data, "--config", tmp_path / "cfg.json", "--out"]
+    full = subprocess.run(_cli(*train, tmp_path / "full"), capture_output=True, text=True)
+    assert full.returncode == 0, full.stderr
+
+    run = tmp_path / "killed"
+    metrics = run / "metrics.jsonl"
+
+    def past_step_3() -> bool:
+        return metrics.exists() and len(metrics.read_text().splitlines()) >= 3
+
+    _kill_when(_cli(*train, run), past_step_3)
+    for ckpt in run.glob("*.pt"):  # every checkpoint under its name is whole
+        torch.load(ckpt, map_location="cpu", weights_only=False)
+    res = subprocess.run(_cli(*train, run, "--resume"), capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    a, b = _weights(tmp_path / "full" / "last.pt"), _weights(run / "last.pt")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a), "resumed weights differ"
+    steps = [json.loads(x)["step"] for x in metrics.read_text().splitlines()]
+    assert steps == sorted(set(steps)) and steps[-1] == 8  # the curve has no repeats
+    assert np.isfinite([json.loads(x)["total"] for x in metrics.read_text().splitlines()]).all()
