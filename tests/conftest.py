@@ -79,3 +79,15 @@ def write_toy_scene(path: Path, frames: int = 3, n: int = 100) -> Path:
         for i in range(frames):
             w.add(toy_frame(i * 100_000_000, n, seed=i), ego_motion=np.eye(4))
     return path
+
+
+def fuzz(examples: int):
+    """Hypothesis settings of the property-based reader tests: no deadline (a loaded CI
+    machine is slow), tmp_path reused across examples (each writes its file anew)."""
+    from hypothesis import HealthCheck, settings
+
+    return settings(
+        max_examples=examples,
+        deadline=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    )

@@ -76,12 +76,10 @@ def select_checkpoint(
         raise InputError("--key", f"unknown {key!r}; one of {', '.join(keys)}")
     if not paths:
         raise InputError("select", "no checkpoints to score")
-    for p in paths:  # every file readable before the first (long) scoring
-        load_model(p)
+    loaded = [load_model(p, device) for p in paths]  # every file read before any scoring
     scored: list[Scored] = []
     best: Scored | None = None
-    for i, path in enumerate(paths):
-        model, cfg, state = load_model(path, device)
+    for i, (path, (model, cfg, state)) in enumerate(zip(paths, loaded, strict=True)):
         scores = validate(model, dataclasses.replace(cfg, val_pairs=pairs), scenes, device)
         s = Scored(path, int(state["step"]), scores)
         scored.append(s)

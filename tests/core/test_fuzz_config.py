@@ -11,7 +11,7 @@ import typing
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis", reason="needs hypothesis (pip install -e '.[dev]')")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from semanticflow_core.coarse.config import CoarseConfig  # noqa: E402
@@ -19,6 +19,7 @@ from semanticflow_core.config import Config  # noqa: E402
 from semanticflow_core.errors import InputError  # noqa: E402
 from semanticflow_core.sim.config import SimConfig  # noqa: E402
 from semanticflow_core.train.config import TrainConfig  # noqa: E402
+from tests.conftest import fuzz  # noqa: E402
 
 JSON_VALUES = st.one_of(
     st.none(), st.booleans(), st.integers(-10**12, 10**12),
@@ -65,8 +66,7 @@ def _typed(cfg: Config) -> None:
 
 
 @pytest.mark.parametrize("cls", [CoarseConfig, TrainConfig, SimConfig])
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-          HealthCheck.function_scoped_fixture])  # fmt: skip
+@fuzz(150)
 @given(data=st.data())
 def test_any_config_file_loads_or_fails_with_one_input_error(tmp_path, cls, data):
     doc = data.draw(config_json(cls))

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis", reason="needs hypothesis (pip install -e '.[dev]')")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from semanticflow_core.data import open_scene  # noqa: E402
 from semanticflow_core.data.summary import summarize  # noqa: E402
 from semanticflow_core.errors import InputError  # noqa: E402
+from tests.conftest import fuzz  # noqa: E402
 
 KEYS = ("lidar", "pose", "ground_mask", "intensity", "sensor_pose", "flow", "flow_is_valid",
         "flow_category_indices", "flow_instance_id", "ego_motion", "extra")  # fmt: skip
@@ -71,8 +72,7 @@ def _write(path, frames, names):
                 g.create_dataset(k, data=v)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-          HealthCheck.function_scoped_fixture])  # fmt: skip
+@fuzz(300)
 @given(scene_files())
 def test_any_scene_file_reads_or_fails_with_one_input_error(tmp_path, case):
     frames, names = case
@@ -114,8 +114,7 @@ def label_files(draw):
     return frames
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-          HealthCheck.function_scoped_fixture])  # fmt: skip
+@fuzz(300)
 @given(label_files())
 def test_any_label_file_reads_or_fails_with_one_input_error(tmp_path, frames):
     from semanticflow_core.coarse.labels_file import KIND, open_labels
@@ -153,8 +152,7 @@ def prediction_groups(draw):
     return n, data, draw(st.booleans())
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-          HealthCheck.function_scoped_fixture])  # fmt: skip
+@fuzz(300)
 @given(prediction_groups())
 def test_any_prediction_file_reads_or_fails_with_one_input_error(tmp_path, case):
     from semanticflow_core.eval.evaluate import read_prediction

@@ -8,13 +8,14 @@ import pytest
 import torch
 
 hypothesis = pytest.importorskip("hypothesis", reason="needs hypothesis (pip install -e '.[dev]')")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from semanticflow_core.errors import InputError  # noqa: E402
 from semanticflow_core.model.network import SemanticFlowNet  # noqa: E402
 from semanticflow_core.train.checkpoint import FORMAT, FORMAT_VERSION, load_model  # noqa: E402
 from semanticflow_core.train.config import PRESETS  # noqa: E402
+from tests.conftest import fuzz  # noqa: E402
 
 CFG = PRESETS["tiny"]
 WEIGHTS = SemanticFlowNet(CFG.model).state_dict()
@@ -48,8 +49,7 @@ def states(draw):
     return state
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-          HealthCheck.function_scoped_fixture])  # fmt: skip
+@fuzz(120)
 @given(states())
 def test_any_checkpoint_file_loads_or_fails_with_one_input_error(tmp_path, state):
     path = tmp_path / "fuzz.pt"
