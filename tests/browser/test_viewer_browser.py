@@ -31,6 +31,19 @@ def _grey_pixel(img: np.ndarray, right_edge: int) -> tuple[int, int]:
     return int(xs[k]), int(ys[k])
 
 
+def _settled_box(page, locator) -> dict:
+    """``locator``'s bounding box once two reads 0.5 s apart agree (the panel lays out
+    late on a slow machine; a drag aimed at a moving thumb misses it)."""
+    box = locator.bounding_box()
+    for _ in range(60):
+        page.wait_for_timeout(500)
+        again = locator.bounding_box()
+        if again == box:
+            return box
+        box = again
+    raise AssertionError(f"{locator} kept moving for 30 s")
+
+
 def test_the_frame_slider_drags_and_a_clicked_point_shows_its_values(page, tmp_path):
     from playwright.sync_api import expect
 
@@ -39,13 +52,19 @@ def test_the_frame_slider_drags_and_a_clicked_point_shows_its_values(page, tmp_p
     with server(["view", str(SAMPLE), "--port", str(port)], url, tmp_path / "view.log"):
         page.goto(url)
         expect(page.get_by_text(re.compile(r"^frame 0 \(0–6;"))).to_be_visible()
+        # the panel's last folder: every control exists before one is dragged
+        expect(page.get_by_text("Frame metrics", exact=True)).to_be_visible()
 
-        # drag the frame slider's thumb past its right end: the last frame
+        # drag the frame slider's thumb to its track's right end: the last frame
         thumb = page.get_by_role("slider").first
-        box = thumb.bounding_box()
-        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        box = _settled_box(page, thumb)
+        track = _settled_box(page, thumb.locator("xpath=.."))
+        y = box["y"] + box["height"] / 2
+        page.mouse.move(box["x"] + box["width"] / 2, y)
         page.mouse.down()
-        page.mouse.move(box["x"] + 400, box["y"] + box["height"] / 2, steps=10)
+        # stay inside the viewport: events past its edge are not delivered everywhere
+        end = min(track["x"] + track["width"] + 5, page.viewport_size["width"] - 2)
+        page.mouse.move(end, y, steps=10)
         page.mouse.up()
         expect(page.get_by_text(re.compile(r"^frame 6 \(0–6;"))).to_be_visible()
 
