@@ -18,6 +18,12 @@ class LossConfig(Config):
     dynamic_chamfer: float = param(1.0, "weight of the dynamic chamfer loss", lo=0.0, hi=100.0)
     static: float = param(1.0, "weight of the static flow loss", lo=0.0, hi=100.0)
     cluster: float = param(1.0, "weight of the cluster flow loss", lo=0.0, hi=100.0)
+    cluster_target: str = param(
+        "seflow",
+        "the cluster loss's targets: seflow (one translation per cluster, SeFlow eqs. 8-11) "
+        "or rigid (each cluster's ICP fit to t+1, beyond the paper; losses/rigid_targets.py)",
+        choices=("seflow", "rigid"),
+    )
     bf: float = param(1.0, "weight of L_BF", lo=0.0, hi=100.0)
     rigid: float = param(1.0, "weight of L_Rigid", lo=0.0, hi=100.0)
     rigid_on_instances: bool = param(

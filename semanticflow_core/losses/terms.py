@@ -18,6 +18,7 @@ from ..trace import Trace
 from .common import LossTerm
 from .config import LossConfig
 from .neighbourhoods import SmcGraph, smc_graph, smc_neighbourhoods
+from .rigid_targets import rigid_cluster_targets
 from .seflow import (
     chamfer_loss,
     cluster_flow_loss,
@@ -82,7 +83,7 @@ def loss_terms(
     if cfg.cluster:
         target, has = x.cluster_target, x.cluster_has
         if target is None or has is None:
-            target, has = cluster_targets(x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
+            target, has = cluster_flow_targets(x, cfg)
         out["cluster"] = cluster_flow_loss(flow, target, has)
     if cfg.bf:
         out["bf"] = balanced_focal_loss(
@@ -98,6 +99,16 @@ def loss_terms(
             x.pc0, logits, x.foreground, cfg.dom_delta_m, cfg.dom_points, generator
         )
     return out
+
+
+def cluster_flow_targets(x: LossInputs, cfg: LossConfig) -> tuple[Tensor, Tensor]:
+    """The cluster loss's per-point targets and which points have one, as
+    ``cfg.cluster_target`` asks (what the training dataset caches per pair)."""
+    if cfg.cluster_target == "seflow":
+        return cluster_targets(x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
+    arrays = (a.detach().cpu().numpy() for a in (x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1))
+    target, has = rigid_cluster_targets(*arrays)
+    return torch.from_numpy(target).to(x.pc0.device), torch.from_numpy(has).to(x.pc0.device)
 
 
 def _rigid(x: LossInputs, flow: Tensor, logits: Tensor, cfg: LossConfig) -> LossTerm:

@@ -18,8 +18,7 @@ from ..data.scene import Scene
 from ..errors import InputError
 from ..geometry import transform_points
 from ..losses.neighbourhoods import SmcGraph
-from ..losses.seflow import cluster_targets
-from ..losses.terms import LossInputs, smc_graph_for
+from ..losses.terms import LossInputs, cluster_flow_targets, smc_graph_for
 from ..model.network import ModelBatch
 from .config import TrainConfig
 from .pair_cache import entry_path, load_sample
@@ -139,7 +138,8 @@ class TrainingPairs(torch.utils.data.Dataset):
             )
         ego = lab0.ego_motion if lab0.ego_motion is not None else np.eye(4)
         pc0, pc1 = f0.points[k0], f1.points[k1]
-        dyn1, cluster0 = lab1.dufo[k1].astype(bool), lab0.cluster[k0]
+        dyn0, dyn1 = lab0.dufo[k0].astype(bool), lab1.dufo[k1].astype(bool)
+        cluster0 = lab0.cluster[k0]
         loss = self.cfg.loss
         # What depends only on the fixed points is made here, in a DataLoader worker.
         smc = smc_graph_for(pc0, loss) if loss.smc > 0 else None
@@ -147,13 +147,14 @@ class TrainingPairs(torch.utils.data.Dataset):
         if loss.cluster > 0:
             t = torch.from_numpy
             ego_flow = (transform_points(ego, pc0) - pc0).astype(np.float32)
-            tt, th = cluster_targets(t(pc0), t(ego_flow), t(pc1), t(cluster0), t(dyn1))
+            x = LossInputs(t(pc0), t(pc1), t(ego_flow), t(dyn0), t(dyn1), t(cluster0))
+            tt, th = cluster_flow_targets(x, loss)
             target, has = tt.numpy(), th.numpy()
         return TrainSample(
             pc0,
             pc1,
             ego,
-            lab0.dufo[k0].astype(bool),
+            dyn0,
             dyn1,
             cluster0,
             smc=smc,
