@@ -63,10 +63,12 @@ from ..errors import InputError
 #: Kinds checked against ground truth, then those of the no-ground-truth comparison.
 GT_KINDS = ("missed", "false_dynamic", "split", "merged", "flow_outlier")
 NO_GT_KINDS = ("disagree_dynamic", "disagree_instance", "disagree_flow")
-KINDS = GT_KINDS + NO_GT_KINDS
+#: The A/B kinds (:mod:`.compare`): B worse than A, better, or (no ground truth) different.
+COMPARE_KINDS = ("worse", "better", "differs")
+KINDS = GT_KINDS + NO_GT_KINDS + COMPARE_KINDS
 #: What an entry is about: the pseudo-labels, the predictions (both against ground truth),
 #: or the predictions against the pseudo-labels (no ground truth).
-SOURCES = ("labels", "pred", "pred-vs-labels")
+SOURCES = ("labels", "pred", "pred-vs-labels", "B-vs-A")
 
 
 @dataclass(frozen=True)
@@ -147,6 +149,17 @@ class ReviewConfig(Config):
         lo=0.0,
         hi=1.0,
         step=0.05,
+        lo_open=True,
+    )
+
+    compare_delta_m: float = param(
+        0.05,
+        "A/B (review --compare): an object is listed when B's mean EPE on it is worse (or, "
+        "with --improved, better) than A's by more than this; without ground truth, where "
+        "the two flows differ by more (m)",
+        lo=0.0,
+        hi=5.0,
+        step=0.01,
         lo_open=True,
     )
 
@@ -244,7 +257,8 @@ def object_key(e: ReviewEntry) -> tuple:
     """What an entry is about, the same across frames: (kind, source, ground-truth
     instance) where one is known (ground-truth ids are the scene's, so they hold from
     frame to frame; cluster and predicted ids do not), else the entry alone."""
-    gt = e.details.get("gt_instance", e.object_id) if e.kind in GT_KINDS else 0
+    by_gt = e.kind in GT_KINDS or e.kind in ("worse", "better")
+    gt = e.details.get("gt_instance", e.object_id) if by_gt else 0
     if e.kind == "merged" or not gt:
         return ("entry", id(e))
     return (e.kind, e.source, int(gt))
@@ -282,10 +296,11 @@ class ReviewReport:
     Attributes:
         scene: the scene file.
         labels: where the pseudo-labels came from (a file, or 'computed ...').
-        pred: the predictions file, or None.
+        pred: the predictions file, or None (with ``compare``: model A's).
         config: the thresholds used.
         entries: every entry, most severe first.
         frames: every reviewed frame, highest score first (frames without entries too).
+        compare: model B's predictions file in an A/B review (:mod:`.compare`), else None.
     """
 
     scene: str
@@ -294,6 +309,7 @@ class ReviewReport:
     config: ReviewConfig
     entries: tuple[ReviewEntry, ...]
     frames: tuple[FrameSummary, ...]
+    compare: str | None = None
 
     def top(self, n: int) -> tuple[ReviewEntry, ...]:
         return self.entries[: max(n, 0)]
@@ -311,6 +327,7 @@ class ReviewReport:
             "scene": self.scene,
             "labels": self.labels,
             "pred": self.pred,
+            "compare": self.compare,
             "config": self.config.to_dict(),
             "scoring": "severity = badness * log2(1 + affected points); frame score = sum",
             "entries": [e.to_json() for e in self.entries],
@@ -325,6 +342,7 @@ def rank(
     labels: str,
     pred: str | None,
     config: ReviewConfig,
+    compare: str | None = None,
 ) -> ReviewReport:
     """Sort entries by severity (ties: frame, kind, id) and score every reviewed frame.
 
@@ -340,7 +358,7 @@ def rank(
             counts[e.kind] = counts.get(e.kind, 0) + 1
         frames.append(FrameSummary(i, ts, sum(e.severity for e in mine), len(mine), counts, gt))
     frames.sort(key=lambda f: (-f.score, f.frame))
-    return ReviewReport(scene, labels, pred, config, tuple(ordered), tuple(frames))
+    return ReviewReport(scene, labels, pred, config, tuple(ordered), tuple(frames), compare)
 
 
 def _plain(v):

@@ -23,6 +23,7 @@ from ..coarse.window import label_frames
 from ..data.scene import Scene, frame_name
 from ..errors import InputError
 from ..eval.evaluate import read_prediction
+from .compare import compare_frame
 from .frame import review_inputs
 from .kinds import review_frame
 from .report import ReviewConfig, ReviewEntry, ReviewReport, rank
@@ -49,12 +50,18 @@ def review_scene(
     coarse: CoarseConfig | None = None,
     context: int = 3,
     progress: Callable[[int, int], None] | None = None,
+    compare_path: str | Path | None = None,
+    improved: bool = False,
 ) -> ReviewReport:
     """Review ``frames`` (default: all) of ``scene`` and rank the failures (module doc).
+    With ``compare_path`` (model B's predictions; ``pred_path`` is A's) it is the A/B
+    review of :mod:`.compare` instead: where B is worse than A (better, ``improved``).
 
     Raises :class:`InputError` when no wanted frame has a successor, when there is
     neither ground truth nor ``pred_path``, or when a file does not fit the scene.
     """
+    if compare_path is not None and pred_path is None:
+        raise InputError("--compare", "needs --pred: A's predictions, to compare B's with")
     n = len(scene)
     wanted = [i for i in (frames if frames is not None else range(n)) if i + 1 < n]
     if not wanted:
@@ -64,6 +71,12 @@ def review_scene(
     cfg = cfg or ReviewConfig()
     coarse = coarse or CoarseConfig()
     pred = _open_predictions(Path(pred_path), scene, wanted) if pred_path is not None else None
+    try:
+        pred_b = _open_predictions(Path(compare_path), scene, wanted) if compare_path else None
+    except BaseException:
+        if pred is not None:
+            pred.close()
+        raise
     if labels is not None:
         stream = ((i, labels.frame(i, scene.num_points(i))) for i in wanted)
         source = str(labels.path)
@@ -85,16 +98,23 @@ def review_scene(
                 g = pred[str(f0.timestamp_ns)]
                 ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else None
             x = review_inputs(i, pair, lab, flow, label, ego)
-            entries += review_frame(x, cfg)
+            if pred_b is None:
+                entries += review_frame(x, cfg)
+            else:
+                n = f0.num_points
+                flow_b, _, _ = read_prediction(pred_b, f0.timestamp_ns, n, compare_path, i)
+                gt = f0.flow if x.has_gt else None
+                entries += compare_frame(x, flow, flow_b, gt, cfg, improved)
             reviewed.append((i, f0.timestamp_ns, x.has_gt))
             if progress and labels is not None:
                 progress(done, len(wanted))
     finally:
-        if pred is not None:
-            pred.close()
+        for f in (pred, pred_b):
+            if f is not None:
+                f.close()
     return rank(
         entries, reviewed, str(scene.path), source, None if pred_path is None else str(pred_path),
-        cfg,
+        cfg, None if compare_path is None else str(compare_path),
     )  # fmt: skip
 
 

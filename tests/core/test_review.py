@@ -285,3 +285,45 @@ def test_an_object_failing_in_several_frames_is_one_row():
     assert merge.frames == (2,) and merge.first.kind == "merged"
     assert car.severity == max(e.severity for e in car.entries)
     assert rep.top_objects(1) == (car,)
+
+
+# -- A/B: where model B is worse (or better) than model A -------------------------------
+
+
+def test_ab_lists_the_object_b_gets_worse_and_better_with_its_numbers():
+    from semanticflow_core.review.compare import compare_frame
+
+    parts = [WALL, CAR7, CAR8, BLOB]
+    x = _frame(parts, _parts_mask(parts, CAR7, CAR8), np.zeros(350))
+    gt = np.concatenate([np.tile(np.float32(f), (len(p), 1)) for p, f, _ in parts])
+    a = gt.copy()
+    a[_parts_mask(parts, CAR8)] += (0.4, 0, 0)  # A is 0.4 m off on car 8
+    b = gt.copy()
+    b[_parts_mask(parts, CAR7)] += (0, 0.3, 0)  # B is 0.3 m off on car 7, exact on car 8
+    b[_parts_mask(parts, BLOB)] += (0.2, 0, 0)  # and moves the static blob
+    worse = compare_frame(x, a, b, gt, CFG)
+    assert [(e.kind, e.object_id) for e in worse] == [("worse", 7), ("worse", 0)]
+    car, blob = worse
+    assert car.points == 100 and car.details["delta_m"] == pytest.approx(0.3, abs=1e-5)
+    assert car.severity == pytest.approx(0.3 * math.log2(101), rel=1e-4)
+    assert "mean EPE 0.30 m with B against 0.00 m with A (+0.30 m)" in car.reason
+    assert blob.points == 40 and "static background" in blob.reason  # not an instance: a segment
+    better = compare_frame(x, a, b, gt, CFG, improved=True)
+    assert [(e.kind, e.object_id, e.points) for e in better] == [("better", 8, 60)]
+    assert better[0].details["delta_m"] == pytest.approx(-0.4, abs=1e-5)
+    # the same model against itself: nothing to list
+    assert compare_frame(x, a, a.copy(), gt, CFG) == []
+
+
+def test_ab_without_ground_truth_lists_where_the_flows_differ():
+    from semanticflow_core.review.compare import compare_frame
+
+    parts = [WALL, CAR7, BLOB]
+    x = _frame(parts, _parts_mask(parts, CAR7), np.zeros(290), gt=False)
+    a = np.zeros((290, 3), np.float32)
+    b = a.copy()
+    b[_parts_mask(parts, CAR7)] = (0.5, 0, 0)
+    got = compare_frame(x, a, b, None, CFG)
+    assert [(e.kind, e.points) for e in got] == [("differs", 100)]
+    assert got[0].details["mean_diff_m"] == pytest.approx(0.5)
+    assert "no ground truth to say which is right" in got[0].reason

@@ -4,6 +4,7 @@ import dataclasses
 import hashlib
 import json
 
+import h5py
 import numpy as np
 import pytest
 
@@ -150,3 +151,50 @@ def test_commands_of_prediction_entries_run_the_model_that_made_them(sample, tmp
     assert sorted(i for o in objects for i in o["entries"]) == list(range(len(rep["entries"])))
     assert [o["entries"][0] for o in objects] == sorted(o["entries"][0] for o in objects)
     assert frame_runs((2, 4, 5, 6)) == "2, 4–6" and frame_runs((3,)) == "3"
+
+
+def test_review_compare_ranks_where_b_is_worse_and_opens_both_models(sample, tmp_path, capsys):
+    scene, labels = sample
+    zeros = lambda p: np.zeros(p.frame0.num_points)  # noqa: E731
+    exact = _write_pred(scene, tmp_path / "exact.h5", lambda p: p.frame0.flow, zeros)
+    ego = _write_pred(scene, tmp_path / "ego.h5", lambda p: p.ego_flow(), zeros)
+    for path, ck in ((exact, "runs/a/best.pt"), (ego, "runs/b/best.pt")):
+        with h5py.File(path, "a") as f:
+            f.attrs["checkpoint"] = ck  # as infer records it
+    before = {p: _digest(p) for p in (scene, labels, exact, ego)}
+    out_json = tmp_path / "ab.json"
+    argv = ["review", scene, "--pred", exact, "--compare", ego, "--json", out_json]
+    assert main([str(a) for a in argv]) == 0
+    out = capsys.readouterr().out
+    assert f"A: {exact}; B: {ego}" in out
+    rows = out.split(HEADER)[1].split("\n\nframes")[0].strip().splitlines()[1:]
+    assert rows and all(" | worse | B-vs-A | " in r for r in rows)
+    doc = json.loads(out_json.read_text())
+    assert any(e["id"] > 0 for e in doc["entries"])  # the per-object check below bites
+    with open_scene(scene) as s:
+        for e in doc["entries"]:  # B (ego flow only) is worse by the object's residual flow
+            pair = s.pair(e["frame"])
+            inst = pair.frame0.instance_id
+            residual = np.linalg.norm(pair.frame0.flow - pair.ego_flow(), axis=1)
+            if e["id"] > 0:
+                scored = (inst == e["id"]) & pair.frame0.valid_flow_mask()
+                scored &= ~open_labels(labels, s).frame(e["frame"]).ground
+                assert e["details"]["epe_a_m"] == pytest.approx(0.0, abs=1e-6)
+                assert e["details"]["delta_m"] == pytest.approx(residual[scored].mean(), abs=6e-5)
+    cmd = doc["entries"][0]["commands"]["rerun"]
+    assert "--checkpoint runs/a/best.pt" in cmd and "--checkpoint runs/b/best.pt" in cmd
+    assert cmd.endswith(f"rerun review_frame_{doc['entries'][0]['frame']}_A.rrd "
+                        f"review_frame_{doc['entries'][0]['frame']}_B.rrd")  # fmt: skip
+    # the other way round, B is better where A was worse: the same objects
+    argv = ["review", scene, "--pred", ego, "--compare", exact, "--improved"]
+    assert main([str(a) for a in argv]) == 0
+    rows2 = capsys.readouterr().out.split(HEADER)[1].split("\n\nframes")[0].splitlines()[2:]
+    assert len(rows2) == len(rows) and all(" | better | B-vs-A | " in r for r in rows2)
+    assert {p: _digest(p) for p in before} == before
+    _err(capsys, ["review", scene, "--compare", ego], "--compare", "needs --pred")
+    _err(capsys, ["review", scene, "--pred", ego, "--improved"], "--improved", "--compare")
+    short = tmp_path / "short.h5"
+    with open_scene(scene) as s, SceneWriter(short) as w:
+        for ts in s.timestamps[:3]:
+            w.add_group(ts, {"flow": np.zeros((5, 3), np.float32), "label": np.zeros(5, np.int32)})
+    _err(capsys, ["review", scene, "--pred", ego, "--compare", short], "short.h5", "5 points")

@@ -35,6 +35,15 @@ def register(sub) -> None:
         "stage runs in memory with the default config)",
     )
     p.add_argument("--pred", type=Path, help="predictions file (semanticflow infer)")
+    p.add_argument(
+        "--compare",
+        type=Path,
+        metavar="B.h5",
+        help="model B's predictions: rank where B is worse than --pred's model A",
+    )
+    p.add_argument(
+        "--improved", action="store_true", help="with --compare: where B is better than A"
+    )
     p.add_argument("--frames", help="A:B, the frames to review (default: all)")
     p.add_argument("--config", type=Path, help="a ReviewConfig as JSON (thresholds)")
     p.add_argument(
@@ -96,6 +105,24 @@ def open_commands(
     }
 
 
+def ab_commands(
+    scene: Path | str, frame: int, labels: Path | str | None, ck_a: str | None, ck_b: str | None
+) -> dict[str, str]:
+    """The commands that open ``frame`` with both models: a recording of each, opened
+    together in one Rerun viewer (its recording list switches A and B), and a Viser
+    viewer of each, A on port 8080 and B on 8081."""
+    logs, views = [], []
+    for tag, ck, port in (("A", ck_a, 8080), ("B", ck_b, 8081)):
+        rrd = f"review_frame_{frame}_{tag}.rrd"
+        logs.append(
+            shlex.join(["semanticflow", *log_args(scene, frame, labels, ck), "--save", rrd])
+        )
+        view = ["semanticflow", "view", str(scene), "--frame", str(frame), *_inputs(labels, ck)]
+        views.append(shlex.join([*view, "--port", str(port)]))
+    both = f"rerun review_frame_{frame}_A.rrd review_frame_{frame}_B.rrd"
+    return {"rerun": " && ".join([*logs, both]), "viser": " & ".join(views)}
+
+
 def entry_checkpoint(e: ReviewEntry, checkpoint: str | None) -> str | None:
     """``checkpoint`` for an entry about the predictions, None for one about the labels."""
     return checkpoint if e.source != "labels" else None
@@ -110,33 +137,52 @@ def run(args: argparse.Namespace) -> int:
 
     if args.top < 1:
         raise InputError("--top", f"must be at least 1, got {args.top}")
+    if args.improved and args.compare is None:
+        raise InputError("--improved", "needs --compare B.h5")
     cfg = ReviewConfig.load(args.config) if args.config else ReviewConfig()
     with open_scene(args.scene) as scene:
         labels = resolve_labels(args.scene, args.labels, scene)
         frames = parse_frames(args.frames, len(scene))
         bar = Bar(f"review {args.scene.name}")
         try:
-            rep = review_scene(scene, cfg, labels, args.pred, frames, progress=bar)
+            rep = review_scene(
+                scene, cfg, labels, args.pred, frames, progress=bar,
+                compare_path=args.compare, improved=args.improved,
+            )  # fmt: skip
         finally:
             bar.close()
     labels_path = labels.path if labels is not None else None
     ck = pred_checkpoint(args.pred)
-    print(format_report(rep, args.top, labels_path, ck))
+    ck_b = pred_checkpoint(args.compare)
+    print(format_report(rep, args.top, labels_path, ck, ck_b))
     if args.json:
         with atomic_path(args.json) as tmp:
-            tmp.write_text(json.dumps(report_json(rep, labels_path, ck), indent=2) + "\n")
+            doc = report_json(rep, labels_path, ck, ck_b)
+            tmp.write_text(json.dumps(doc, indent=2) + "\n")
         print(f"\nreport: {args.json}")
     return 0
 
 
-def report_json(rep: ReviewReport, labels: Path | None, checkpoint: str | None = None) -> dict:
+def _commands(rep: ReviewReport, frame: int, labels, checkpoint, ck_b, e=None) -> dict[str, str]:
+    """What opens ``frame`` (for entry ``e``): both models in an A/B review, else the one
+    behind the predictions where they are reviewed."""
+    if rep.compare is not None:
+        return ab_commands(rep.scene, frame, labels, checkpoint, ck_b)
+    ck = checkpoint if e is None else entry_checkpoint(e, checkpoint)
+    return open_commands(rep.scene, frame, labels, ck)
+
+
+def report_json(
+    rep: ReviewReport, labels: Path | None, checkpoint: str | None = None, ck_b: str | None = None
+) -> dict:
     """The core report's JSON, each entry and frame with the commands that open it
-    (with ``checkpoint``, the model behind the predictions, where they are reviewed)."""
+    (with ``checkpoint``, the model behind the predictions, where they are reviewed;
+    ``ck_b``, model B's in an A/B review)."""
     out = rep.to_json()
     for row, e in zip(out["entries"], rep.entries, strict=True):
-        row["commands"] = open_commands(rep.scene, e.frame, labels, entry_checkpoint(e, checkpoint))
+        row["commands"] = _commands(rep, e.frame, labels, checkpoint, ck_b, e)
     for row in out["frames"]:
-        row["commands"] = open_commands(rep.scene, row["frame"], labels, checkpoint)
+        row["commands"] = _commands(rep, row["frame"], labels, checkpoint, ck_b)
     index = {id(e): i for i, e in enumerate(rep.entries)}
     out["objects"] = [  # the table's rows: an object's entries over frames, worst first
         {"frames": list(g.frames), "entries": [index[id(e)] for e in g.entries]}
@@ -165,13 +211,20 @@ def _kind(e: ReviewEntry) -> str:
 
 
 def format_report(
-    rep: ReviewReport, top: int, labels: Path | None, checkpoint: str | None = None
+    rep: ReviewReport,
+    top: int,
+    labels: Path | None,
+    checkpoint: str | None = None,
+    ck_b: str | None = None,
 ) -> str:
     with_gt = sum(f.ground_truth for f in rep.frames)
+    preds = f"predictions: {rep.pred or 'none'}"
+    if rep.compare is not None:
+        preds = f"A: {rep.pred}; B: {rep.compare}"
     lines = [
         f"review of {rep.scene}: {len(rep.frames)} frames ({with_gt} with ground truth), "
         f"{len(rep.entries)} entries",
-        f"labels: {rep.labels}; predictions: {rep.pred or 'none'}",
+        f"labels: {rep.labels}; {preds}",
         "severity = badness × log2(1 + affected points); frame score = sum of its severities",
         "",
     ]
@@ -207,6 +260,6 @@ def format_report(
     lines += ["", "open a frame"]
     for f in shown:
         if f.entries:
-            c = open_commands(rep.scene, f.frame, labels, checkpoint)
+            c = _commands(rep, f.frame, labels, checkpoint, ck_b)
             lines.append(f"- frame {f.frame}: `{c['rerun']}` or `{c['viser']}`")
     return "\n".join(lines)
