@@ -35,7 +35,8 @@ FRAMES = 8
 
 
 def main() -> None:
-    cfg = preset("tiny")
+    tiny = preset("tiny")  # its crop and coarse config; both targets are built below
+    cfg = dataclasses.replace(tiny, loss=dataclasses.replace(tiny.loss, cluster_target="seflow"))
     with tempfile.TemporaryDirectory() as tmp:
         scenes = []
         for seed in SEEDS:
@@ -48,7 +49,7 @@ def main() -> None:
         secs = {"SeFlow (one translation)": 0.0, "rigid (ICP per cluster)": 0.0}
         covered = moving_total = 0
         for k in range(len(ds)):
-            s = ds.compute(k)  # its targets are SeFlow's (the preset's default)
+            s = ds.compute(k)
             si, i = ds.index[k]
             pair = ds.scenes[si].pair(i)
             lab0 = ds.labels[si].frame(i, pair.frame0.num_points)
