@@ -54,12 +54,12 @@ sample-logs: $(STAMP)
 
 # Retrains the shipped checkpoints/tiny.pt: 64 simulated scenes of 8 frames with the
 # default street and sensor (training seeds, family 11000), pseudo-labelled, then 4500
-# self-supervised steps of the tiny network (with its cost volume) validated every 250 on
-# 3 scenes of family 12000 (about 78 minutes of training on 2 CPU cores, after about 8
-# minutes of pseudo-labels); then every saved checkpoint is scored on 48 more validation
-# scenes of family 12000 and the best exported (`semanticflow select`, about 5 minutes;
-# it picks step 4000, what best.pt holds, byte-identical to the shipped file).
-# Interrupted? Run it again: simulation, labels and training resume.
+# self-supervised steps of the tiny preset (the cost volume; the cluster loss pulled to
+# each cluster's rigid fit to t+1) validated every 250 on 3 scenes of family 12000
+# (about 67 minutes of training on 2 CPU cores, after about 8 minutes of pseudo-labels and
+# 3 of pair caching); then every saved checkpoint is scored on 48 more validation scenes
+# of family 12000 and the best exported (`semanticflow select`, about 30 minutes for 18
+# checkpoints). Interrupted? Run it again: simulation, labels and training resume.
 TRAIN_DATA := runs/learning/train_11000_64x8
 VAL_DATA := runs/learning/val_12000_3x8
 SELECT_DATA := runs/learning/val_12100_12x8 runs/learning/val_12200_36x8

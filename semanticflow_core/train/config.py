@@ -101,11 +101,17 @@ def _ablation(loss: str) -> TrainConfig:
     return TrainConfig(preset=loss, loss=LOSS_PRESETS[loss])
 
 
+# The shipped recipe's losses: the paper's eight terms, the cluster loss pulled to each
+# cluster's rigid fit to t+1 instead of SeFlow's one translation (docs/model.md, "The
+# cluster loss's teacher"). The Table 3 rows below keep SeFlow's targets.
+_TINY_LOSS = dataclasses.replace(LOSS_PRESETS["full"], cluster_target="rigid")
+
 PRESETS: dict[str, TrainConfig] = {
-    # The validated recipe (docs/model.md, make checkpoint-varied): 3500 steps, validated
-    # every 250 on the first 3 pairs of each validation scene. The shipped tiny.pt is this
-    # preset at --steps 2500 on the default scenes (make checkpoint).
-    "tiny": TrainConfig(steps=3500, checkpoint_every=250, log_every=1, val_every=250, val_pairs=3),
+    # Validated every 250 steps on the first 3 pairs of each validation scene. The shipped
+    # tiny.pt is this preset at --steps 4500 on 64 default scenes (make checkpoint).
+    "tiny": TrainConfig(
+        steps=3500, checkpoint_every=250, log_every=1, val_every=250, val_pairs=3, loss=_TINY_LOSS
+    ),
     "paper": TrainConfig(
         preset="paper",
         model=MODEL_PRESETS["paper"],
