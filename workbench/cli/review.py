@@ -92,15 +92,21 @@ def log_args(
 
 
 def open_commands(
-    scene: Path | str, frame: int, labels: Path | str | None, checkpoint: str | None = None
+    scene: Path | str,
+    frame: int,
+    labels: Path | str | None,
+    checkpoint: str | None = None,
+    tag: str = "",
+    port: int | None = None,
 ) -> dict[str, str]:
-    """The commands that open ``frame``: its Rerun recording and the Viser viewer; with
-    ``checkpoint`` (an entry about predictions) both run that model, so they show it."""
+    """The commands that open ``frame``: its Rerun recording (``review_frame_<frame><tag>``)
+    and the Viser viewer (on ``port``); with ``checkpoint`` (an entry about predictions)
+    both run that model, so they show it."""
     log = ["semanticflow", *log_args(scene, frame, labels, checkpoint)]
     view = ["semanticflow", "view", str(scene), "--frame", str(frame)]
-    view += _inputs(labels, checkpoint)
+    view += _inputs(labels, checkpoint) + ([] if port is None else ["--port", str(port)])
     return {
-        "rerun": shlex.join([*log, "--save", f"review_frame_{frame}.rrd"]),
+        "rerun": shlex.join([*log, "--save", f"review_frame_{frame}{tag}.rrd"]),
         "viser": shlex.join(view),
     }
 
@@ -111,16 +117,13 @@ def ab_commands(
     """The commands that open ``frame`` with both models: a recording of each, opened
     together in one Rerun viewer (its recording list switches A and B), and a Viser
     viewer of each, A on port 8080 and B on 8081."""
-    logs, views = [], []
-    for tag, ck, port in (("A", ck_a, 8080), ("B", ck_b, 8081)):
-        rrd = f"review_frame_{frame}_{tag}.rrd"
-        logs.append(
-            shlex.join(["semanticflow", *log_args(scene, frame, labels, ck), "--save", rrd])
-        )
-        view = ["semanticflow", "view", str(scene), "--frame", str(frame), *_inputs(labels, ck)]
-        views.append(shlex.join([*view, "--port", str(port)]))
+    a = open_commands(scene, frame, labels, ck_a, "_A", 8080)
+    b = open_commands(scene, frame, labels, ck_b, "_B", 8081)
     both = f"rerun review_frame_{frame}_A.rrd review_frame_{frame}_B.rrd"
-    return {"rerun": " && ".join([*logs, both]), "viser": " & ".join(views)}
+    return {
+        "rerun": " && ".join([a["rerun"], b["rerun"], both]),
+        "viser": f"{a['viser']} & {b['viser']}",
+    }
 
 
 def entry_checkpoint(e: ReviewEntry, checkpoint: str | None) -> str | None:
