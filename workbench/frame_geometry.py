@@ -24,6 +24,8 @@ from semanticflow_core.inspect import FrameState
 
 #: EPE (m) at the top of the colour scale, in every viewer.
 EPE_MAX_M = 0.5
+# The A/B delta (B's EPE − A's) saturates at ±0.25 m, half the EPE scale: already large.
+DELTA_MAX_M = 0.25
 
 
 def display_motion(state: FrameState) -> tuple[np.ndarray, str]:

@@ -71,6 +71,21 @@ def heat(values: np.ndarray, vmax: float | None = None, vmin: float = 0.0) -> np
     return out
 
 
+def diverging(values: np.ndarray, vmax: float) -> np.ndarray:
+    """(N, 3) uint8: blue below zero, white at zero, red above, saturated at ±``vmax``
+    (NaN: dark grey). The A/B delta's map: blue where B is better."""
+    v = np.asarray(values, np.float64).reshape(-1)
+    out = np.tile(np.array(NAN, np.uint8), (len(v), 1))
+    ok = np.isfinite(v)
+    x = np.clip(v[ok] / max(vmax, 1e-9), -1.0, 1.0)[:, None]
+    white = np.array([235.0, 235.0, 235.0])
+    blue, red = np.array([40.0, 90.0, 235.0]), np.array([225.0, 35.0, 35.0])
+    out[ok] = np.where(x < 0, white + (-x) * (blue - white), white + x * (red - white)).astype(
+        np.uint8
+    )
+    return out
+
+
 def confusion_colours(classes: np.ndarray) -> np.ndarray:
     table = np.array([CONFUSION_COLOURS[k] for k in sorted(CONFUSION_COLOURS)], np.uint8)
     return table[np.asarray(classes, np.int64)]
@@ -99,3 +114,16 @@ def epe_colours(epe: np.ndarray) -> np.ndarray:
     from .frame_geometry import EPE_MAX_M
 
     return heat(epe, vmax=EPE_MAX_M)
+
+
+def delta_colours(delta: np.ndarray, kind: str) -> np.ndarray:
+    """(N, 3) uint8 colours of the A/B delta (``inspect.compare.ab_delta``) on the scale
+    both viewers share: diverging for B's EPE − A's (blue where B is better), a heat map
+    for ‖F_B − F_A‖."""
+    from semanticflow_core.inspect.compare import EPE_DELTA
+
+    from .frame_geometry import DELTA_MAX_M
+
+    if kind == EPE_DELTA:
+        return diverging(delta, DELTA_MAX_M)
+    return heat(delta, vmax=DELTA_MAX_M)

@@ -159,6 +159,32 @@ def read_prediction(
     return flow, label, score
 
 
+def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
+    """The predictions file, checked to hold every wanted frame with the scene's points."""
+    if not path.is_file():
+        raise InputError(path, "no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise InputError(path, f"not a readable HDF5 file ({str(e)[:100]})") from None
+    try:
+        for i in wanted:
+            ts = scene.timestamps[i]
+            g = f.get(str(ts))
+            if not isinstance(g, h5py.Group) or "flow" not in g or "label" not in g:
+                raise InputError(path, f"no prediction (flow and label) for {frame_name(i, ts)}")
+            if g["label"].shape != (scene.num_points(i),):
+                raise InputError(
+                    path,
+                    f"{frame_name(i, ts)}: prediction for {g['label'].shape[0]} points, the scene "
+                    f"frame has {scene.num_points(i)} (predictions of another scene?)",
+                )
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
 def evaluate(
     pred_path: Path,
     scene: Scene,

@@ -13,9 +13,11 @@ from pathlib import Path
 from ..coarse.config import CoarseConfig
 from ..coarse.labels_file import LabelsFile
 from ..coarse.window import label_frames
+from ..data.frame import FramePair
 from ..data.scene import Scene
 from ..errors import InputError
 from ..eval.flow import REGION_PRESETS, EvalRegionConfig
+from ..model.infer import Prediction
 from ..trace import Trace
 from .state import FrameState, ModelSetup, frame_state
 
@@ -38,11 +40,13 @@ def inspect_scene(
     context: int = 3,
     region: EvalRegionConfig = REGION_PRESETS["opensceneflow"],
     progress: Callable[[int, int], None] | None = None,
+    predictions: Callable[[int, FramePair], Prediction] | None = None,
 ) -> Iterator[FrameState]:
     """Yield the state of every frame t in ``frames`` that has a successor.
 
     Coarse labels come from ``labels`` (a sidecar file) when given, else from the coarse
     stage run over the range plus ``context`` frames each side (:func:`label_frames`).
+    ``predictions(index, pair)`` (e.g. read from a file) replaces running ``model``.
     """
     n = len(scene)
     wanted = [i for i in frames if i + 1 < n]
@@ -61,8 +65,9 @@ def inspect_scene(
             j, lab0 = prev
             pair = scene.pair(j)
             state = frame_state(
-                j, pair, lab0, lab, model, shared.pop_frame(lab0.timestamp_ns), region
-            )
+                j, pair, lab0, lab, model, shared.pop_frame(lab0.timestamp_ns), region,
+                prediction=predictions(j, pair) if predictions else None,
+            )  # fmt: skip
             done += 1
             if progress:
                 progress(done, len(wanted))

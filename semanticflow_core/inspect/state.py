@@ -75,7 +75,7 @@ class FrameState:
         index: the frame's index in the scene.
         pair: frames t and t+1 (``pair.ego_motion`` is the ground truth's, or None).
         labels: coarse pseudo-labels of t; ``labels1`` those of t+1 (None for the last).
-        prediction: the model's output (None without a model).
+        prediction: the model's output, or a predictions file's (None without either).
         losses: term -> :class:`LossView` (empty without a model).
         epe: (N,) ‖pred − gt‖ on valid points (NaN elsewhere); None without both.
         gt_dynamic: (N,) bool ground-truth dynamic mask; None without ground truth.
@@ -125,13 +125,16 @@ def frame_state(
     trace: Trace | None = None,
     region: EvalRegionConfig = REGION_PRESETS["opensceneflow"],
     min_gt_points: int = 50,
+    prediction: Prediction | None = None,
 ) -> FrameState:
-    """Run the model (when given), the losses and the metrics on one pair (module doc)."""
+    """Run the model (when given), the losses and the metrics on one pair (module doc).
+    A ``prediction`` given (read from a file, :mod:`.predictions`) is used instead of
+    running a model; without the network's output it has no loss heatmaps."""
     trace = trace if trace is not None else Trace()
     ts = pair.frame0.timestamp_ns
     seconds: dict[str, float] = {}
-    pred, losses = None, {}
-    if model is not None:
+    pred, losses = prediction, {}
+    if pred is None and model is not None:
         t0 = time.perf_counter()
         ego = labels.ego_motion if labels.ego_motion is not None else pair.ego_motion
         pred = predict_pair(

@@ -14,15 +14,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from ..coarse.config import CoarseConfig
 from ..coarse.labels_file import LabelsFile
 from ..coarse.window import label_frames
-from ..data.scene import Scene, frame_name
+from ..data.scene import Scene
 from ..errors import InputError
-from ..eval.evaluate import read_prediction
+from ..eval.evaluate import open_predictions, read_prediction
 from .compare import compare_frame
 from .frame import review_inputs
 from .kinds import review_frame
@@ -70,9 +69,9 @@ def review_scene(
         raise InputError(scene.path, NEEDS_GT_OR_PRED)
     cfg = cfg or ReviewConfig()
     coarse = coarse or CoarseConfig()
-    pred = _open_predictions(Path(pred_path), scene, wanted) if pred_path is not None else None
+    pred = open_predictions(Path(pred_path), scene, wanted) if pred_path is not None else None
     try:
-        pred_b = _open_predictions(Path(compare_path), scene, wanted) if compare_path else None
+        pred_b = open_predictions(Path(compare_path), scene, wanted) if compare_path else None
     except BaseException:
         if pred is not None:
             pred.close()
@@ -116,29 +115,3 @@ def review_scene(
         entries, reviewed, str(scene.path), source, None if pred_path is None else str(pred_path),
         cfg, None if compare_path is None else str(compare_path),
     )  # fmt: skip
-
-
-def _open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
-    """The predictions file, checked to hold every wanted frame with the scene's points."""
-    if not path.is_file():
-        raise InputError(path, "no such file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise InputError(path, f"not a readable HDF5 file ({str(e)[:100]})") from None
-    try:
-        for i in wanted:
-            ts = scene.timestamps[i]
-            g = f.get(str(ts))
-            if not isinstance(g, h5py.Group) or "flow" not in g or "label" not in g:
-                raise InputError(path, f"no prediction (flow and label) for {frame_name(i, ts)}")
-            if g["label"].shape != (scene.num_points(i),):
-                raise InputError(
-                    path,
-                    f"{frame_name(i, ts)}: prediction for {g['label'].shape[0]} points, the scene "
-                    f"frame has {scene.num_points(i)} (predictions of another scene?)",
-                )
-    except BaseException:
-        f.close()
-        raise
-    return f

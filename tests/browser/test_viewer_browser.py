@@ -86,3 +86,41 @@ def test_the_frame_slider_drags_and_a_clicked_point_shows_its_values(page, tmp_p
         np.testing.assert_allclose(xyz, frame.points[i], atol=6e-4)  # shown to 3 decimals
         expected = np.linalg.norm(frame.points[i] - frame.sensor_origin)
         assert abs(float(value("range_m")) - expected) < 1e-3 * max(1.0, expected)
+
+
+DELTA_WHITE = np.array([235, 235, 235])  # palette.diverging at zero: B and A agree
+
+
+def _near(img: np.ndarray, colour: np.ndarray, right_edge: int) -> int:
+    return int((np.abs(img[:, :right_edge, :3].astype(int) - colour).max(axis=2) <= 8).sum())
+
+
+def test_the_ab_buttons_flip_between_a_b_and_the_delta(page, tmp_path):
+    from playwright.sync_api import expect
+
+    from .conftest import REPO
+
+    port = free_port()
+    url = f"http://127.0.0.1:{port}/"
+    argv = ["view", str(SAMPLE), "--port", str(port), "--checkpoint",
+            str(REPO / "checkpoints" / "tiny.pt"), "--compare",
+            str(REPO / "checkpoints" / "tiny_varied.pt")]  # fmt: skip
+    with server(argv, url, tmp_path / "view.log"):
+        page.goto(url)
+        expect(page.get_by_text(re.compile(r"^showing A$"))).to_be_visible()
+        expect(page.get_by_text("Frame metrics", exact=True)).to_be_visible()
+        for name in ("predicted flow", "ground-truth flow"):  # arrows off: points alone
+            page.get_by_text(name, exact=True).click()
+        panel = page.get_by_text("SemanticFlow", exact=True).bounding_box()
+        edge = int(panel["x"]) - 10
+        page.get_by_role("button", name="B", exact=True).click()
+        expect(page.get_by_text(re.compile(r"^showing B$"))).to_be_visible()
+        page.wait_for_timeout(2000)  # let the software rasteriser draw the change
+        before = _near(screenshot_rgb(page), DELTA_WHITE, edge)
+        page.get_by_role("button", name="B − A", exact=True).click()
+        expect(page.get_by_text(re.compile(r"^showing B − A$"))).to_be_visible()
+        expect(page.get_by_text(re.compile("blue where B is better"))).to_be_visible()
+        page.wait_for_timeout(2000)
+        after = _near(screenshot_rgb(page), DELTA_WHITE, edge)
+        # the points of t turn to the delta's colours: white where the models agree
+        assert after > 2000 and after > 10 * max(before, 1), (before, after)

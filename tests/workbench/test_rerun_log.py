@@ -261,3 +261,119 @@ def test_serve_keeps_the_web_viewer_up_until_interrupted(stop):
         assert proc.wait(timeout=120) == 0  # a loaded CI machine is slow to shut the server
     finally:
         proc.kill()
+
+
+VARIED = REPO / "checkpoints" / "tiny_varied.pt"
+
+
+@pytest.fixture(scope="module")
+def ab_logged(tmp_path_factory):
+    """Frames 2-3 logged as A/B: A the shipped model, B tiny_varied.pt, once from the
+    checkpoints and once from their predictions files; and the files themselves."""
+    tmp = tmp_path_factory.mktemp("ab")
+    preds = {}
+    for name, ckpt in (("a", CKPT), ("b", VARIED)):
+        preds[name] = tmp / f"{name}.h5"
+        assert (
+            main(["infer", str(SCENE), "--checkpoint", str(ckpt), "--out", str(preds[name])]) == 0
+        )
+    ckpts, files = tmp / "ckpts.rrd", tmp / "files.rrd"
+    argv = ["log", str(SCENE), *ARGS, "--no-losses"]
+    assert (
+        main([*argv, "--checkpoint", str(CKPT), "--compare", str(VARIED), "--save", str(ckpts)])
+        == 0
+    )
+    assert main([*argv, "--pred", str(preds["a"]), "--compare-pred", str(preds["b"]),
+                 "--save", str(files)]) == 0  # fmt: skip
+    return read_recording(ckpts), read_recording(files), preds
+
+
+def _epe(pred: Path, frame) -> np.ndarray:
+    with h5py.File(pred) as f:
+        flow = f[str(frame.timestamp_ns)]["flow"][()]
+    e = np.linalg.norm(flow - frame.flow, axis=1)
+    e[~frame.valid_flow_mask()] = np.nan
+    return e
+
+
+def _delta_row(rec, i: int, f0, ea: np.ndarray, eb: np.ndarray):
+    """The delta row of frame ``i``, checked against the two models' EPE ``ea``, ``eb``."""
+    row = rec.one(E.EPE_DELTA, frame=i)
+    pos = row.array("Points3D:positions")
+    # Drawn on the points the error layers draw, EPE_B - EPE_A each.
+    at = {tuple(p): k for k, p in enumerate(f0.points.astype(np.float32))}
+    idx = np.array([at[tuple(p)] for p in pos])
+    d = row.array("epe_delta_m")
+    np.testing.assert_allclose(d, eb[idx] - ea[idx], atol=1e-5)
+    assert np.abs(d).max() > 0.05  # the two models differ
+    # B's EPE layer holds B's EPE, A's holds A's.
+    np.testing.assert_allclose(rec.one(E.compared(E.FLOW_EPE), frame=i).array("epe_m"), eb[idx],
+                               atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(rec.one(E.FLOW_EPE, frame=i).array("epe_m"), ea[idx], atol=1e-5)
+    # Blue where B is better, red where it is worse.
+    colours = row.array("Points3D:colors").astype(np.uint32)
+    blue, red = (colours >> 8) & 255, colours >> 24
+    assert (blue[d < -0.1] > red[d < -0.1]).all() and (red[d > 0.1] > blue[d > 0.1]).all()
+    return row
+
+
+def test_compare_logs_b_beside_a_and_the_epe_delta(ab_logged):
+    rec, _, _ = ab_logged
+    b_layers = {E.compared(p) for p in (E.FLOW_PRED, E.FLOW_EPE, E.INSTANCES_PRED, E.GRU_FLOW)}
+    assert b_layers | {E.EPE_DELTA, E.FLOW_PRED, E.FLOW_EPE} <= rec.entities
+    assert {"metrics/compare/A/flow/fd", "metrics/compare/B/flow/fd",
+            "metrics/compare/B/seg/pq"} <= rec.entities  # fmt: skip
+    with open_scene(SCENE) as scene:
+        a, b = (list(inspect_scene(scene, range(2, 4), CoarseConfig(), load_setup(c), context=1))
+                for c in (CKPT, VARIED))  # fmt: skip
+    for sa, sb in zip(a, b, strict=True):
+        _delta_row(rec, sa.index, sa.pair.frame0, sa.epe, sb.epe)
+        for who, st in (("A", sa), ("B", sb)):
+            row = rec.one(f"metrics/compare/{who}/flow/three_way", frame=sa.index)
+            assert row.array("Scalars:scalars")[0] == pytest.approx(st.metrics["flow/three_way"])
+
+
+def test_compare_from_prediction_files(ab_logged):
+    _, rec, preds = ab_logged
+    with open_scene(SCENE) as scene:
+        for i in FRAMES:
+            f0 = scene.pair(i).frame0
+            _delta_row(rec, i, f0, _epe(preds["a"], f0), _epe(preds["b"], f0))
+    # A file has no network output: no GRU iterations for either model.
+    assert E.GRU_FLOW not in rec.entities and E.compared(E.GRU_FLOW) not in rec.entities
+
+
+def test_compare_without_ground_truth_logs_the_flow_difference(tmp_path):
+    scene = _without_ground_truth(SCENE, tmp_path / "nogt.h5")
+    preds = {}
+    for name, ckpt in (("a", CKPT), ("b", VARIED)):
+        preds[name] = tmp_path / f"{name}.h5"
+        assert (
+            main(["infer", str(scene), "--checkpoint", str(ckpt), "--out", str(preds[name])]) == 0
+        )
+    out = tmp_path / "n.rrd"
+    argv = ["log", str(scene), "--frames", "1:2", "--context", "1", "--save", str(out)]
+    assert main([*argv, "--pred", str(preds["a"]), "--compare-pred", str(preds["b"])]) == 0
+    row = read_recording(out).one(E.EPE_DELTA, frame=1)
+    with h5py.File(preds["a"]) as fa, h5py.File(preds["b"]) as fb, open_scene(scene) as sc:
+        ts = str(sc.timestamps[1])
+        want = np.linalg.norm(fb[ts]["flow"][()] - fa[ts]["flow"][()], axis=1)
+        pts = sc.frame(1).points.astype(np.float32)
+    at = {tuple(p): k for k, p in enumerate(pts)}
+    idx = np.array([at[tuple(p)] for p in row.array("Points3D:positions")])
+    np.testing.assert_allclose(row.array("flow_diff_m"), want[idx], atol=1e-5)
+    assert "epe_delta_m" not in row.components
+
+
+def test_compare_refuses_bad_pairings(tmp_path):
+    out = tmp_path / "x.rrd"
+    _one_line_error(run("log", SCENE, "--compare", VARIED, "--save", out), "needs model A")
+    _one_line_error(
+        run("log", SCENE, "--checkpoint", CKPT, "--pred", tmp_path / "a.h5", "--save", out),
+        "not both",
+    )
+    _one_line_error(
+        run("log", SCENE, "--checkpoint", CKPT, "--compare-pred", tmp_path / "b.h5", "--save", out),
+        "no such file",
+    )
+    assert list(tmp_path.iterdir()) == []

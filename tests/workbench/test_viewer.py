@@ -274,3 +274,53 @@ def test_flow_arrows_show_motion_relative_to_the_static_world():
     assert (a.colours == palette.GT_ARROW).all()
     assert list(subsample(np.ones(10, bool), 4)) == [0, 3, 6, 9]
     assert list(subsample(np.array([0, 1, 1, 0], bool), 4)) == [1, 2]
+
+
+VARIED = REPO / "checkpoints" / "tiny_varied.pt"
+
+
+def test_compare_flips_between_a_b_and_the_delta(sim_scene):
+    a_setup, b_setup = load_setup(CKPT), load_setup(VARIED)
+    with ViewerApp(sim_scene, a_setup, frame=FRAME, context=CONTEXT, port=0,
+                   compare=b_setup) as app:  # fmt: skip
+        scene = open_scene(sim_scene)
+        pair, f0 = scene.pair(FRAME), scene.frame(FRAME)
+        st_a = app.state
+        ea = st_a.epe
+        # B is run on A's pseudo-labels, as training would see them.
+        from semanticflow_core.inspect import frame_state
+
+        want_b = frame_state(FRAME, pair, st_a.labels, st_a.labels1, b_setup)
+        eb = want_b.epe
+        assert np.abs(eb - ea)[np.isfinite(ea)].max() > 0.05  # the two models differ
+        app.colour_by.value = "EPE"
+        assert np.array_equal(app.handles["pc0"].colors, palette.epe_colours(ea))
+        assert "showing **A**" in app.ab_status.content
+        app.show_model("B")
+        assert np.array_equal(app.handles["pc0"].colors, palette.epe_colours(eb))
+        assert "showing **B**" in app.ab_status.content
+        i = int(np.nanargmax(np.abs(eb - ea)))
+        values = app.pick(f0.points[i] + np.array([0, 0, 30.0]), [0, 0, -1])
+        np.testing.assert_allclose(values["pred_flow"], want_b.prediction.flow[i], rtol=1e-6)
+        app.show_model("B − A")
+        delta = eb - ea
+        cols = app.handles["pc0"].colors
+        assert np.array_equal(cols, palette.diverging(delta, 0.25))
+        better, worse = delta < -0.1, delta > 0.1
+        assert better.any() or worse.any()
+        assert (cols[better, 2] > cols[better, 0]).all() and (cols[worse, 0] > cols[worse, 2]).all()
+        assert "B is better" in app.status.content
+        app.colour_by.value = "instance"  # the delta colouring stays in B − A
+        assert np.array_equal(app.handles["pc0"].colors, cols)
+        values = app.pick(f0.points[i] + np.array([0, 0, 30.0]), [0, 0, -1])
+        assert values["B − A"] == pytest.approx(float(delta[values["point"]]))
+        app.show_model("A")
+        assert np.array_equal(
+            app.handles["pc0"].colors, palette.instance_colours(st_a.labels.cluster)
+        )
+        with pytest.raises(ValueError):
+            app.show_model("C")
+
+
+def test_compare_needs_model_a(sim_scene):
+    _one_line_error(run("view", sim_scene, "--compare", VARIED, "--port", "0"), "needs model A")

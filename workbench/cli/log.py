@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
+from contextlib import ExitStack
 from pathlib import Path
 
 from semanticflow_core.config import field_choices, field_help
@@ -25,6 +27,12 @@ def register(sub) -> None:
     p.add_argument("scene", type=Path)
     p.add_argument("--checkpoint", type=Path, help="a trained model: log its flow, GRU "
                    "iterations, instances and loss heatmaps")  # fmt: skip
+    p.add_argument("--pred", type=Path, help="model A from its predictions file (of infer) "
+                   "instead of --checkpoint: no GRU iterations or loss heatmaps")  # fmt: skip
+    p.add_argument("--compare", type=Path, metavar="B.pt", help="model B's checkpoint: log its "
+                   "layers under world/ego/compare and the per-point delta B − A")  # fmt: skip
+    p.add_argument("--compare-pred", type=Path, metavar="B.h5",
+                   help="model B from its predictions file (instead of --compare)")  # fmt: skip
     p.add_argument("--preset", help="refuse a checkpoint from another preset")
     p.add_argument("--labels", type=Path, help="read the pseudo-labels from this sidecar "
                    "instead of computing them (no ψ sources or ICP residuals then)")  # fmt: skip
@@ -65,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
         frames=args.frames,
         checkpoint=args.checkpoint,
         preset=args.preset,
+        pred=args.pred,
+        compare=args.compare,
+        compare_pred=args.compare_pred,
         labels=args.labels,
         coarse=coarse_config(args.config),
         context=args.context,
@@ -90,15 +101,22 @@ def log_scene(
     context: int = 3,
     cfg: LogConfig | None = None,
     device: str = "cpu",
+    pred: Path | None = None,
+    compare: Path | None = None,
+    compare_pred: Path | None = None,
 ) -> int:
     """Log ``frames`` (``A:B``, default all) of a scene into ``sink`` (a
-    :class:`~workbench.rerun_log.setup.Sink`); the number of frames logged."""
+    :class:`~workbench.rerun_log.setup.Sink`); the number of frames logged. Model A is
+    ``checkpoint`` or the predictions file ``pred``; with model B (``compare`` or
+    ``compare_pred``) the recording is an A/B one (Compare tab, ``world/ego/compare``)."""
     # Imported here: torch and the model would slow every other command's start.
     from semanticflow_core.coarse.config import CoarseConfig
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.scene_range import parse_frames
+    from semanticflow_core.eval.evaluate import open_predictions
     from semanticflow_core.inspect import inspect_scene, load_setup
+    from semanticflow_core.inspect.compare import compare_state
 
     from ..rerun_log.blueprint import default_blueprint
     from ..rerun_log.logger import FrameLogger, log_static
@@ -108,30 +126,71 @@ def log_scene(
     check_sink(sink)
     cfg = cfg or LogConfig()
     coarse = coarse or CoarseConfig()
-    with open_scene(scene_path) as scene:
+    _check_models(checkpoint, pred, compare, compare_pred)
+    with open_scene(scene_path) as scene, ExitStack() as files:
         # Everything that can be wrong with the inputs is found before a file is opened.
         selected = parse_frames(frames, len(scene))
+        wanted = [i for i in selected if i + 1 < len(scene)]
         lab = open_labels(labels, scene) if labels else None
         model = load_setup(checkpoint, device, preset) if checkpoint else None
+        model_b = load_setup(compare, device, preset) if compare else None
+        opened = {}
+        for path in (pred, compare_pred):
+            if path is not None:
+                opened[path] = files.enter_context(open_predictions(path, scene, wanted))
+        read_a = _reader(opened, pred)
+        read_b = _reader(opened, compare_pred)
         configs = {"coarse": coarse.to_dict(), "log": cfg.to_dict()}
         if lab is not None:
             configs["coarse (labels file)"] = lab.attrs.get("config", {})
         if checkpoint:
             configs["checkpoint"] = {"path": str(checkpoint), "crop_m": model.crop_m,
                                      "remove_ground": model.remove_ground}  # fmt: skip
-        states = inspect_scene(scene, selected, coarse, model, lab, context, progress=Bar("log"))
+        if pred:
+            configs["predictions"] = {"path": str(pred)}
+        ab = model_b is not None or read_b is not None
+        if ab:
+            configs["compare (B)"] = {"path": str(compare or compare_pred)}
+        states = inspect_scene(scene, selected, coarse, model, lab, context,
+                               progress=Bar("log"), predictions=read_a)  # fmt: skip
         first = next(states)  # validates the range before a recording is opened
-        rec = open_stream(sink, default_blueprint())
+        rec = open_stream(sink, default_blueprint(compare=ab))
         ok = False
         try:
             log_static(rec, configs)
             logger = FrameLogger(rec, cfg, configs)
-            logger.log(first)
-            count = 1
-            for state in states:
-                logger.log(state)
+            count = 0
+            for state in itertools.chain([first], states):
+                b = None
+                if ab:
+                    pb = read_b(state.index, state.pair) if read_b else None
+                    b = compare_state(state, model_b, pb)
+                logger.log(state, b)
                 count += 1
             ok = True
         finally:
             close_stream(rec, sink, ok)
     return count
+
+
+def _check_models(checkpoint, pred, compare, compare_pred) -> None:
+    """One source per model, and B only beside an A."""
+    from semanticflow_core.errors import InputError
+
+    if checkpoint and pred:
+        raise InputError("--pred", "model A is --checkpoint or --pred, not both")
+    if compare and compare_pred:
+        raise InputError("--compare-pred", "model B is --compare or --compare-pred, not both")
+    if (compare or compare_pred) and not (checkpoint or pred):
+        flag = "--compare" if compare else "--compare-pred"
+        raise InputError(flag, "needs model A: --checkpoint A.pt or --pred A.h5")
+
+
+def _reader(opened: dict, path: Path | None):
+    """``(index, pair) -> Prediction`` from the open predictions file of ``path``."""
+    if path is None:
+        return None
+    from semanticflow_core.inspect.predictions import file_prediction
+
+    f = opened[path]
+    return lambda i, pair: file_prediction(f, pair, path, i)

@@ -16,6 +16,8 @@ def register(sub) -> None:
     )
     p.add_argument("scene", type=Path, help="the scene file (.h5)")
     p.add_argument("--checkpoint", type=Path, help="a trained model: flow, labels, losses, EPE")
+    p.add_argument("--compare", type=Path, metavar="B.pt", help="model B: flip the layers "
+                   "between A (--checkpoint), B and the delta colouring B − A")  # fmt: skip
     p.add_argument("--preset", help="refuse a checkpoint from another preset")
     p.add_argument(
         "--labels", type=Path, help="a label sidecar (default: coarse labels computed on the fly)"
@@ -47,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
     if args.context < 0:
         raise InputError("--context", f"must be >= 0, got {args.context}")
     scene = open_scene(args.scene)
-    labels = model = None
+    labels = model = compare = None
+    if args.compare is not None and args.checkpoint is None:
+        raise InputError("--compare", "needs model A: --checkpoint A.pt")
     if args.labels is not None:
         from semanticflow_core.coarse.labels_file import open_labels
 
@@ -56,11 +60,14 @@ def run(args: argparse.Namespace) -> int:
         from semanticflow_core.inspect import load_setup
 
         model = load_setup(args.checkpoint, preset=args.preset)
+        if args.compare is not None:
+            compare = load_setup(args.compare, preset=args.preset)
     elif args.preset is not None:
         raise InputError("--preset", "only applies with --checkpoint")
     from ..viewer import ViewerApp
 
-    app = ViewerApp(scene, model, labels, args.frame, args.context, args.host, args.port)
+    app = ViewerApp(scene, model, labels, args.frame, args.context, args.host, args.port,
+                    compare=compare)  # fmt: skip
     url = f"http://{args.host}:{app.server.get_port()}"
     print(f"semanticflow view: serving {args.scene.name} at {url} (Ctrl-C to stop)", flush=True)
     # SIGTERM stops as Ctrl-C does (dufomap installs a handler that dumps a stack trace).

@@ -10,7 +10,7 @@ from . import entities as E
 SCENE_LAYERS = (E.PC0, E.CLUSTERS, E.FLOW_PRED, E.FLOW_GT, E.TRAJECTORY)
 HIDDEN_IN_SCENE = (
     E.PC1, E.GROUND, E.DYNAMIC, E.CLUSTERS_RAW, E.ICP_RESIDUALS, E.GRU, E.FLOW_EPE,
-    E.FLOW_CONFUSION, E.INSTANCES, E.LOSS,
+    E.FLOW_CONFUSION, E.INSTANCES, E.LOSS, E.COMPARE,
 )  # fmt: skip
 
 
@@ -22,7 +22,45 @@ def _eye(rrb):
     )  # fmt: skip
 
 
-def default_blueprint():
+def compare_tab(rrb):
+    """A and B side by side (the same eye, following the car: Rerun 0.41 cannot link
+    two views' cameras while you drag, so both start from one), the delta below, and
+    both models' metrics beside."""
+    common = [f"+ {E.PC0}", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"]
+    a = rrb.Spatial3DView(
+        name="A", origin=E.WORLD, eye_controls=_eye(rrb), background=(18, 18, 24),
+        contents=[*common, f"+ {E.FLOW_PRED}", f"+ {E.FLOW_EPE}", f"+ {E.INSTANCES_PRED}"],
+        overrides={E.INSTANCES_PRED: rrb.EntityBehavior(visible=False)},
+    )  # fmt: skip
+    b = rrb.Spatial3DView(
+        name="B", origin=E.WORLD, eye_controls=_eye(rrb), background=(18, 18, 24),
+        contents=[*common, f"+ {E.compared(E.FLOW_PRED)}", f"+ {E.compared(E.FLOW_EPE)}",
+                  f"+ {E.compared(E.INSTANCES_PRED)}"],
+        overrides={E.compared(E.INSTANCES_PRED): rrb.EntityBehavior(visible=False)},
+    )  # fmt: skip
+    delta = rrb.Spatial3DView(
+        name="B − A (blue: B better)", origin=E.WORLD, eye_controls=_eye(rrb),
+        background=(18, 18, 24), contents=[f"+ {E.EPE_DELTA}", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"],
+    )  # fmt: skip
+    metrics = rrb.Vertical(
+        rrb.TimeSeriesView(
+            name="A vs B: flow EPE (m)",
+            origin=f"{E.METRICS}/compare",
+            contents=["+ $origin/*/flow/**", "- $origin/*/flow/bucket/**"],
+        ),
+        rrb.TimeSeriesView(
+            name="A vs B: segmentation",
+            origin=f"{E.METRICS}/compare",
+            contents=["+ $origin/*/seg/**"],
+        ),
+    )
+    return rrb.Horizontal(
+        rrb.Vertical(rrb.Horizontal(a, b), delta), metrics, column_shares=[3, 1], name="Compare"
+    )
+
+
+def default_blueprint(compare: bool = False):
+    """The layout above; with ``compare`` (an A/B recording) the Compare tab opens first."""
     from .setup import import_rerun
 
     import_rerun()
@@ -72,8 +110,12 @@ def default_blueprint():
             rrb.TimeSeriesView(name="Bucketed EPE", origin=f"{E.METRICS}/flow/bucket"),
         ),
     )
+    main = rrb.Horizontal(
+        rrb.Tabs(scene, errors, losses, gru), series, column_shares=[3, 1], name="Scene"
+    )
+    top = rrb.Tabs(compare_tab(rrb), main) if compare else main
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Tabs(scene, errors, losses, gru), series, column_shares=[3, 1]),
+        top,
         rrb.SelectionPanel(expanded=True),
         rrb.TimePanel(state="collapsed", timeline=E.FRAME, fps=2.0),
         rrb.BlueprintPanel(expanded=False),

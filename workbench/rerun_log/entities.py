@@ -41,6 +41,8 @@ INSTANCES_PRED = "world/ego/instances/pred"  # the instances bench scores
 INSTANCES_SLOTS = "world/ego/instances/slots"  # the mask argmax (the paper's l̂)
 INSTANCES_GT = "world/ego/instances/gt"
 LOSS = "world/ego/loss"
+COMPARE = "world/ego/compare"  # model B's layers, in an A/B recording (log --compare)
+EPE_DELTA = "world/ego/compare/epe_delta"  # B's EPE minus A's (or ‖F_B − F_A‖)
 DOC = "docs/frame"
 CONFIG_DOC = "docs/config"
 METRICS = "metrics"
@@ -53,6 +55,12 @@ FLOW_METRICS = ("bs", "fs", "fd", "three_way")
 def loss_points(term: str) -> str:
     """Points3D heatmap of a loss term's per-point values."""
     return f"{LOSS}/{term}"
+
+
+def compared(path: str) -> str:
+    """Model B's copy of one of A's layers: ``world/ego/flow/pred`` →
+    ``world/ego/compare/flow/pred``."""
+    return path.replace(f"{EGO}/", f"{COMPARE}/", 1)
 
 
 def metric(name: str) -> str:

@@ -14,6 +14,7 @@ import numpy as np
 
 from semanticflow_core.geometry import inv_se3
 from semanticflow_core.inspect import FrameState
+from semanticflow_core.inspect.compare import EPE_DELTA, ab_delta
 
 from .. import palette
 from ..frame_geometry import display_motion, pc1_in_t
@@ -30,6 +31,10 @@ from .layers import (
 
 # ICP residuals above 10 cm are outliers in any scene: a fixed scale compares frames.
 ICP_RESIDUAL_MAX_M = 0.1
+
+
+def _same(path: str) -> str:
+    return path
 
 
 def _rr():
@@ -90,7 +95,9 @@ class FrameLogger:
         self.rec.set_time(E.SENSOR_TIME, timestamp=np.datetime64(state.timestamp_ns, "ns"))
         self.rec.set_time(E.GRU_ITER, sequence=E.gru_time(state.index, k))
 
-    def log(self, state: FrameState) -> None:
+    def log(self, state: FrameState, compare: FrameState | None = None) -> None:
+        """Log frame ``state``; with ``compare`` (model B's state of the same frame, A
+        being ``state``'s), B's layers under ``world/ego/compare`` and the delta too."""
         self.set_time(state)
         pose = self.pose(state)
         self.log_ego(state, pose)
@@ -101,9 +108,11 @@ class FrameLogger:
             self.log_instances(state)
             if self.cfg.losses:
                 self.log_losses(state)
-            if self.cfg.gru:
+            if self.cfg.gru and state.prediction.output is not None:
                 self.log_gru(state)
             self.set_time(state)
+        if compare is not None:
+            self.log_compare(state, compare)
         if state.has_ground_truth:
             self.log_gt(state)
         self.log_metrics(state)
@@ -176,16 +185,16 @@ class FrameLogger:
                 residual=res,
             )
 
-    def log_flow(self, state: FrameState) -> None:
+    def log_flow(self, state: FrameState, at=_same) -> None:
         pred = state.prediction
         pts = state.pair.frame0.points
         v = arrow_vectors(pts, pred.flow, display_motion(state)[0], self.cfg)
         sel = arrow_selection(v, self.cfg)
-        self._arrows(E.FLOW_PRED, pts[sel], v[sel], [palette.PRED_ARROW])
+        self._arrows(at(E.FLOW_PRED), pts[sel], v[sel], [palette.PRED_ARROW])
         if state.epe is not None:
             ok = np.isfinite(state.epe) & scored(state)
             self._points(
-                E.FLOW_EPE, pts[ok], palette.epe_colours(state.epe[ok]),
+                at(E.FLOW_EPE), pts[ok], palette.epe_colours(state.epe[ok]),
                 epe_m=state.epe[ok],
             )  # fmt: skip
 
@@ -206,18 +215,18 @@ class FrameLogger:
                      radius=2.5 * self.cfg.point_radius_px,
                      context=_instance_context(ids_in(ids), "object"))  # fmt: skip
 
-    def log_instances(self, state: FrameState) -> None:
+    def log_instances(self, state: FrameState, at=_same) -> None:
         pred = state.prediction
         pts, r = state.pair.frame0.points, 2.5 * self.cfg.point_radius_px
         m = pred.instance > 0
         ctx = _instance_context(ids_in(pred.instance), "instance")
         self._points(
-            E.INSTANCES_PRED, pts[m], class_ids=pred.instance[m], radius=r,
+            at(E.INSTANCES_PRED), pts[m], class_ids=pred.instance[m], radius=r,
             score=pred.instance_score[m], context=ctx,
         )  # fmt: skip
         m = pred.label > 0
         self._points(
-            E.INSTANCES_SLOTS, pts[m], class_ids=pred.label[m], radius=r, score=pred.score[m],
+            at(E.INSTANCES_SLOTS), pts[m], class_ids=pred.label[m], radius=r, score=pred.score[m],
             context=_instance_context(ids_in(pred.label), "slot"),
         )  # fmt: skip
 
@@ -228,7 +237,7 @@ class FrameLogger:
             self._points(E.loss_points(term), pts[ok], palette.heat(view.per_point[ok]),
                          **{term: view.per_point[ok]})  # fmt: skip
 
-    def log_gru(self, state: FrameState) -> None:
+    def log_gru(self, state: FrameState, at=_same) -> None:
         pred = state.prediction
         pts = state.pair.frame0.points
         rec = state.trace.stage("model/gru", state.timestamp_ns)
@@ -240,11 +249,34 @@ class FrameLogger:
         for k in range(1, k_max + 1):
             self.set_time(state, k)
             v = arrow_vectors(pts, rec[f"flow_{k}"], motion, self.cfg)
-            self._arrows(E.GRU_FLOW, pts[sel], v[sel], [palette.PRED_ARROW])
+            self._arrows(at(E.GRU_FLOW), pts[sel], v[sel], [palette.PRED_ARROW])
             lab = rec[f"label_{k}"]
             m = lab > 0
-            self._points(E.GRU_LABELS, pts[m], class_ids=lab[m],
+            self._points(at(E.GRU_LABELS), pts[m], class_ids=lab[m],
                          radius=2.5 * self.cfg.point_radius_px, context=ctx)  # fmt: skip
+
+    def log_compare(self, a: FrameState, b: FrameState) -> None:
+        """Model B's flow, EPE, instances and GRU iterations under ``world/ego/compare``,
+        the per-point delta (:func:`ab_delta`) and both models' flow and segmentation
+        metrics under ``metrics/compare/{A,B}``."""
+        rr = _rr()
+        self.log_flow(b, at=E.compared)
+        self.log_instances(b, at=E.compared)
+        if self.cfg.gru and b.prediction.output is not None:
+            self.log_gru(b, at=E.compared)
+            self.set_time(a)
+        delta, kind = ab_delta(a, b)
+        pts = a.pair.frame0.points
+        if kind == EPE_DELTA:
+            m = np.isfinite(delta) & scored(a)
+        else:  # no ground truth: every non-ground point, by how much the flows differ
+            m = ~a.labels.ground.astype(bool)
+        self._points(E.EPE_DELTA, pts[m], palette.delta_colours(delta[m], kind), **{kind: delta[m]})
+        for who, st in (("A", a), ("B", b)):
+            for name, value in st.metrics.items():
+                keep = name.startswith(("flow/", "seg/")) and not name.startswith("flow/bucket/")
+                if keep and value is not None and math.isfinite(value):
+                    self.rec.log(E.metric(f"compare/{who}/{name}"), rr.Scalars(float(value)))
 
     def log_metrics(self, state: FrameState) -> None:
         rr = _rr()

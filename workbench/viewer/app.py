@@ -22,7 +22,9 @@ from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data.scene import Scene, open_scene
 from semanticflow_core.errors import InputError
 from semanticflow_core.inspect import FrameState, ModelSetup, frame_state
+from semanticflow_core.inspect.compare import ab_delta, compare_state
 
+from .. import palette
 from . import layers as L
 from .controls import ConfigControls, add_config_controls
 from .pick import nearest_to_ray, point_values, values_markdown
@@ -38,6 +40,7 @@ MAIN_THRESHOLDS = (
 )
 SELECTED = (255, 255, 0)  # the clicked point: yellow, unlike any palette colour
 CACHE_FRAMES = 24  # FrameStates kept (each a pair of frames and its per-point values)
+AB_MODES = ("A", "B", "B − A")  # what the layers show with a model to compare
 
 
 class ViewerApp:
@@ -50,6 +53,8 @@ class ViewerApp:
         frame: the first frame shown (it needs a successor).
         context: frames each side the coarse stage sees when it labels on the fly.
         host, port: where the server listens (port 0: any free port).
+        compare: model B (:func:`load_setup` too): the "show" buttons then flip between
+            A, B and the delta colouring (B's EPE minus A's, or ‖F_B − F_A‖).
     """
 
     def __init__(
@@ -62,6 +67,7 @@ class ViewerApp:
         host: str = "127.0.0.1",
         port: int = 8080,
         verbose: bool = False,
+        compare: ModelSetup | None = None,
     ):
         self.scene = scene if isinstance(scene, Scene) else open_scene(scene)
         self.num_frames = len(self.scene) - 1  # frames t with a t+1
@@ -70,6 +76,10 @@ class ViewerApp:
         if not 0 <= frame < self.num_frames:
             raise InputError("--frame", f"must be in 0..{self.num_frames - 1}, got {frame}")
         self.model, self.labels, self.context = model, labels, context
+        if compare is not None and model is None:
+            raise InputError("--compare", "needs model A: --checkpoint A.pt")
+        self.compare = compare
+        self.showing = "A"  # which model the layers show: A, B or B − A (AB_MODES)
         self.base_cfg = _sidecar_config(labels) if labels is not None else CoarseConfig()
         self.cfg = self._cfg_wanted = self.base_cfg
         self.error: str | None = None
@@ -108,6 +118,11 @@ class ViewerApp:
             self.play_button = gui.add_button("Play", hint="play / pause the frames")
             self.fps = gui.add_number("FPS", 2.0, min=0.2, max=30.0, step=0.2)
             self.status = gui.add_markdown("")
+        if self.compare is not None:
+            with gui.add_folder("A/B"):
+                self.ab_buttons = gui.add_button_group("show", AB_MODES, hint="A, B or B − A")
+                self.ab_status = gui.add_markdown("")
+            self.ab_buttons.on_click(lambda e: self.show_model(e.target.value))
         with gui.add_folder("Layers"):
             self.toggles = {}
             for name in (*L.CLOUD_LAYERS, *L.ARROW_LAYERS):
@@ -156,6 +171,35 @@ class ViewerApp:
             while len(self._cache) > CACHE_FRAMES:
                 self._cache.popitem(last=False)
         return state
+
+    def compare_for(self, i: int, cfg: CoarseConfig) -> FrameState:
+        """Model B's state of frame ``i`` on A's pseudo-labels (cached as A's is)."""
+        key = (i, cfg.digest(), "B")
+        with self._lock:
+            if key in self._cache:
+                self._cache.move_to_end(key)
+                return self._cache[key]
+        state = compare_state(self.state_for(i, cfg), self.compare)
+        with self._lock:
+            self._cache[key] = state
+            while len(self._cache) > CACHE_FRAMES:
+                self._cache.popitem(last=False)
+        return state
+
+    def show_model(self, which: str) -> None:
+        """Show model A, model B, or B − A (the delta colouring) on the current frame."""
+        if which not in AB_MODES or self.compare is None:
+            raise ValueError(f"show: one of {AB_MODES} with a model to compare, got {which!r}")
+        with self._lock:
+            self.showing = which
+            if self.state is not None:
+                self._redraw()
+
+    def shown(self) -> FrameState:
+        """The state the layers draw: A's, or B's when showing B."""
+        if self.showing == "B":
+            return self.compare_for(self.state.index, self.cfg)
+        return self.state
 
     def labels_source(self) -> str:
         if self.labels is not None and self.cfg.digest() == self.base_cfg.digest():
@@ -206,7 +250,7 @@ class ViewerApp:
 
     # ------------------------------------------------------------- drawing
     def _redraw(self) -> None:
-        st = self.state
+        st = self.shown()
         for name in list(self.handles):  # first, so a colour-by reset finds no stale pc0
             self._drop(name)
         options = L.colour_options(st)
@@ -215,6 +259,8 @@ class ViewerApp:
         if self.colour_by.value not in options:
             self.colour_by.value = "instance"
         layers = L.build_layers(st, self.colour_by.value)
+        if self.compare is not None:
+            layers = self._ab_layers(layers)
         size = float(self.point_size.value)
         scene = self.server.scene
         for name in L.CLOUD_LAYERS:
@@ -243,6 +289,24 @@ class ViewerApp:
         self.status.content = self._status_text(layers)
         self.metrics_panel.content = _metrics_markdown(st)
 
+    def _ab_layers(self, layers: L.Layers) -> L.Layers:
+        """In B − A mode the points of t carry the delta's colours; the panel says which
+        model is shown and the frame's flow metrics of both."""
+        a = self.state
+        b = self.compare_for(a.index, self.cfg)
+        delta, kind = ab_delta(a, b)
+        self._delta = delta
+        if self.showing == "B − A":
+            pc0 = layers.clouds["pc0"]
+            layers.clouds["pc0"] = L.Cloud(pc0.points, palette.delta_colours(delta, kind))
+            layers.notes.append(L.DELTA_NOTES[kind])
+        rows = ["| | A | B |", "|---|---:|---:|"]
+        for k in ("flow/three_way", "flow/fd", "seg/pq"):
+            if k in a.metrics:
+                rows.append(f"| {k} | {a.metrics[k]:.4f} | {b.metrics[k]:.4f} |")
+        self.ab_status.content = f"showing **{self.showing}**\n\n" + "\n".join(rows)
+        return layers
+
     def _drop(self, name: str) -> None:
         h = self.handles.pop(name, None)
         if h is not None:
@@ -268,7 +332,9 @@ class ViewerApp:
     def _recolour(self) -> None:
         with self._lock:
             if self.state is not None and "pc0" in self.handles:
-                self.handles["pc0"].colors = L.colours(self.state, self.colour_by.value)
+                if self.compare is not None and self.showing == "B − A":
+                    return  # the delta colouring stays until A or B is shown
+                self.handles["pc0"].colors = L.colours(self.shown(), self.colour_by.value)
 
     def _resize(self) -> None:
         with self._lock:
@@ -292,7 +358,9 @@ class ViewerApp:
                 self.point_panel.content = "No point near the click."
                 return None
             self.selected = i
-            values = point_values(st, i)
+            values = point_values(self.shown(), i)
+            if self.compare is not None:
+                values = {"shown": self.showing, **values, "B − A": float(self._delta[i])}
             self.point_panel.content = values_markdown(values)
             self._drop("selected")
             self.handles["selected"] = self.server.scene.add_point_cloud(

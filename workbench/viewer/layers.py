@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from semanticflow_core.data.frame import DYNAMIC_SPEED_MPS
+from semanticflow_core.inspect.compare import EPE_DELTA, FLOW_DIFF
 from semanticflow_core.inspect.state import FrameState
 
 from .. import palette
@@ -101,6 +102,12 @@ def colours(state: FrameState, by: str) -> np.ndarray:
     if by.startswith(LOSS_PREFIX) and by[len(LOSS_PREFIX) :] in state.losses:
         return palette.heat(state.losses[by[len(LOSS_PREFIX) :]].per_point)
     raise ValueError(f"colour-by {by!r} is not available for frame {state.index}")
+
+
+DELTA_NOTES = {
+    EPE_DELTA: "points of t coloured by B's EPE − A's: blue where B is better, red where worse",
+    FLOW_DIFF: "points of t coloured by ‖F_B − F_A‖ (no ground truth to say which is right)",
+}
 
 
 def ground_mask(state: FrameState) -> np.ndarray:
