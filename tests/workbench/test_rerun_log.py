@@ -33,9 +33,11 @@ ARGS = ["--frames", "2:4", "--context", "1"]
 
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory):
-    """A recording of frames 2-3 with the shipped model, and the states it was made of."""
+    """A recording of frames 2-3 with the shipped model and every layer, and the states it
+    was made of."""
     out = tmp_path_factory.mktemp("rrd") / "a.rrd"
-    assert main(["log", str(SCENE), *ARGS, "--checkpoint", str(CKPT), "--save", str(out)]) == 0
+    argv = ["log", str(SCENE), *ARGS, "--checkpoint", str(CKPT), "--layers", "all"]
+    assert main([*argv, "--save", str(out)]) == 0
     with open_scene(SCENE) as scene:
         states = list(
             inspect_scene(scene, range(2, 4), CoarseConfig(), load_setup(CKPT), context=1)
@@ -86,15 +88,17 @@ def test_points_and_pose(logged):
     rec, states, _ = logged
     for i, st in zip(FRAMES, states, strict=True):
         f0, f1 = st.pair.frame0, st.pair.frame1
-        pc0 = rec.one(E.PC0, frame=i).array("Points3D:positions")
-        assert pc0.shape == (f0.num_points, 3)
-        np.testing.assert_array_equal(pc0, f0.points)
-        # t+1 is drawn in t's coordinates: moved back by the ego motion.
+        # pc0 and ground split frame t: each point is sent once.
+        g = st.labels.ground.astype(bool)
+        assert 0 < g.sum() < f0.num_points
+        np.testing.assert_array_equal(rec.one(E.PC0, frame=i).array("Points3D:positions"),
+                                      f0.points[~g])  # fmt: skip
+        np.testing.assert_array_equal(rec.one(E.GROUND, frame=i).array("Points3D:positions"),
+                                      f0.points[g])  # fmt: skip
+        # t+1 is drawn in t's coordinates (moved back by the ego motion), off its ground.
         pc1 = rec.one(E.PC1, frame=i).array("Points3D:positions")
         back = transform_points(inv_se3(st.pair.ego_motion), f1.points)
-        np.testing.assert_allclose(pc1, back, atol=1e-4)
-        ground = rec.one(E.GROUND, frame=i).array("Points3D:positions")
-        assert len(ground) == int(st.labels.ground.sum())
+        np.testing.assert_allclose(pc1, back[~st.labels1.ground.astype(bool)], atol=1e-4)
         tr = rec.one(E.EGO, frame=i)
         np.testing.assert_allclose(tr.array("Transform3D:translation")[0], f0.pose[:3, 3])
 
@@ -177,6 +181,47 @@ def test_errors_losses_and_metrics(logged):
         assert '"ratio_tau": 0.02' in str(doc) and "tiny.pt" in str(doc)  # the configs
 
 
+def test_the_default_layers_are_lean_and_every_group_is_one_flag_away(logged, tmp_path):
+    full, _, full_path = logged
+    out = tmp_path / "lean.rrd"
+    assert main(["log", str(SCENE), *ARGS, "--checkpoint", str(CKPT), "--save", str(out)]) == 0
+    lean = read_recording(out)
+    heavy = {E.FLOW_CONFUSION, E.INSTANCES_SLOTS, E.GRU_LABELS, E.ICP_RESIDUALS}
+    heavy |= {e for e in full.entities if e.startswith(f"{E.LOSS}/")}
+    assert heavy <= full.entities, heavy - full.entities
+    assert not heavy & set(lean.rows), heavy & set(lean.rows)  # (static legends aside)
+    # what the default views start from is all there, value for value
+    kept = {E.PC0, E.PC1, E.GROUND, E.DYNAMIC, E.CLUSTERS, E.CLUSTERS_RAW, E.FLOW_PRED,
+            E.FLOW_GT, E.FLOW_EPE, E.INSTANCES_PRED, E.INSTANCES_GT, E.GRU_FLOW}  # fmt: skip
+    assert kept <= lean.entities
+    for e in kept:
+        for i in FRAMES:
+            rows_a, rows_b = lean.at(e, frame=i), full.at(e, frame=i)  # (GRU: one per k)
+            assert len(rows_a) == len(rows_b) >= 1
+            for ra, rb in zip(rows_a, rows_b, strict=True):
+                assert ra.times == rb.times and ra.components.keys() == rb.components.keys()
+                for k in ra.components:
+                    np.testing.assert_array_equal(ra.array(k), rb.array(k))
+    # metrics stay: loss scalars too (they cost nothing)
+    assert "metrics/loss/chamfer" in lean.entities
+    with open_scene(SCENE) as scene:
+        points = sum(scene.num_points(i) for i in FRAMES)
+    per_point = out.stat().st_size / points
+    assert per_point <= 40, per_point  # issue 15's aim for a default recording
+    assert full_path.stat().st_size / points > 2.5 * per_point
+    # --layers adds groups; a bad name is one line and writes nothing
+    out2 = tmp_path / "losses.rrd"
+    argv = ["log", str(SCENE), "--frames", "2", "--context", "1", "--checkpoint", str(CKPT)]
+    assert main([*argv, "--layers", "lidar,losses", "--save", str(out2)]) == 0
+    rec = read_recording(out2)
+    assert {E.PC0, "world/ego/loss/chamfer"} <= rec.entities
+    assert not {E.FLOW_EPE, E.CLUSTERS, E.GRU_FLOW} & rec.entities
+    bad = tmp_path / "bad.rrd"
+    _one_line_error(run("log", SCENE, "--layers", "default,lossses", "--save", bad),
+                    "--layers", "lossses")  # fmt: skip
+    assert not bad.exists()
+
+
 def test_without_checkpoint_logs_data_and_coarse_only(tmp_path):
     out = tmp_path / "c.rrd"
     assert main(["log", str(SCENE), "--frames", "3", "--context", "1", "--save", str(out)]) == 0
@@ -200,7 +245,7 @@ def test_without_ground_truth_logs_what_needs_none(tmp_path):
     scene = _without_ground_truth(SCENE, tmp_path / "nogt.h5")
     out = tmp_path / "n.rrd"
     argv = [str(scene), "--frames", "1:3", "--context", "1", "--checkpoint", str(CKPT)]
-    assert main(["log", *argv, "--save", str(out)]) == 0
+    assert main(["log", *argv, "--layers", "default,losses", "--save", str(out)]) == 0
     rec = read_recording(out)
     assert {E.PC0, E.CLUSTERS, E.FLOW_PRED, E.GRU_FLOW, "world/ego/loss/chamfer"} <= rec.entities
     gt = {E.FLOW_GT, E.FLOW_EPE, E.FLOW_CONFUSION, E.INSTANCES_GT, "metrics/flow/three_way"}

@@ -69,7 +69,7 @@ def test_review_prints_the_tables_and_writes_the_json(sample, tmp_path, capsys):
     assert first["reason"] in top[0] and f"| {first['severity']:.2f} |" in top[0]
     f = first["frame"]
     assert first["commands"] == {
-        "rerun": f"semanticflow log {scene} --frames {f}:{f + 1} --labels {labels} "
+        "rerun": f"semanticflow log {scene} --frames {f}:{f + 1} --layers all --labels {labels} "
         f"--save review_frame_{f}.rrd",
         "viser": f"semanticflow view {scene} --frame {f} --labels {labels}",
     }
@@ -181,10 +181,15 @@ def test_review_compare_ranks_where_b_is_worse_and_opens_both_models(sample, tmp
                 scored &= ~open_labels(labels, s).frame(e["frame"]).ground
                 assert e["details"]["epe_a_m"] == pytest.approx(0.0, abs=1e-6)
                 assert e["details"]["delta_m"] == pytest.approx(residual[scored].mean(), abs=6e-5)
-    cmd = doc["entries"][0]["commands"]["rerun"]
-    assert "--checkpoint runs/a/best.pt" in cmd and "--checkpoint runs/b/best.pt" in cmd
-    assert cmd.endswith(f"rerun review_frame_{doc['entries'][0]['frame']}_A.rrd "
-                        f"review_frame_{doc['entries'][0]['frame']}_B.rrd")  # fmt: skip
+    cmds = doc["entries"][0]["commands"]
+    f = doc["entries"][0]["frame"]
+    # one A/B recording of the two files reviewed, and the viewer with both checkpoints
+    assert f"--frames {f}:{f + 1}" in cmds["rerun"]
+    assert f"--pred {exact} --compare-pred {ego}" in cmds["rerun"]
+    assert cmds["rerun"].endswith(
+        f"--save review_frame_{f}_AB.rrd && rerun review_frame_{f}_AB.rrd"
+    )
+    assert "--checkpoint runs/a/best.pt --compare runs/b/best.pt" in cmds["viser"]
     # the other way round, B is better where A was worse: the same objects
     argv = ["review", scene, "--pred", ego, "--compare", exact, "--improved"]
     assert main([str(a) for a in argv]) == 0

@@ -73,8 +73,8 @@ def test_recording_button_runs_the_log_command(sample, monkeypatch):
     f = rep.entries[0].frame
     (cmd,) = calls
     assert cmd[2:] == [
-        "workbench.cli", "log", str(scene), "--frames", f"{f}:{f + 1}", "--labels", str(labels),
-        "--save", cmd[-1],
+        "workbench.cli", "log", str(scene), "--frames", f"{f}:{f + 1}", "--layers", "all",
+        "--labels", str(labels), "--save", cmd[-1],
     ]  # fmt: skip
     assert Path(cmd[-1]).name == f"review_frame_{f}.rrd"
     assert at.get("download_button")  # the recording is offered for download

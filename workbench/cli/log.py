@@ -10,7 +10,7 @@ from pathlib import Path
 
 from semanticflow_core.config import field_choices, field_help
 
-from ..rerun_log.config import LogConfig
+from ..rerun_log.config import LAYER_GROUPS, LogConfig, parse_layers
 from .common import Bar, add_coarse_flags, coarse_config, rerun_exe
 
 
@@ -43,6 +43,7 @@ def register(sub) -> None:
     p.add_argument("--arrow-every", type=int, help=field_help(LogConfig, "arrow_every"))
     p.add_argument("--arrows", choices=field_choices(LogConfig, "arrows"),
                    help=field_help(LogConfig, "arrows"))  # fmt: skip
+    p.add_argument("--layers", help=field_help(LogConfig, "layers") + " (docs/rerun.md)")
     p.add_argument("--no-gru", action="store_true", help="skip the GRU iterations")
     p.add_argument("--no-losses", action="store_true", help="skip the loss heatmaps")
     p.add_argument("--device", default="cpu")
@@ -56,10 +57,12 @@ def log_config(args: argparse.Namespace) -> LogConfig:
         over["arrow_every"] = args.arrow_every
     if args.arrows:
         over["arrows"] = args.arrows
+    groups = parse_layers(args.layers or LogConfig().layers)
     if args.no_gru:
-        over["gru"] = False
+        groups -= {"gru", "gru_labels"}
     if args.no_losses:
-        over["losses"] = False
+        groups -= {"losses"}
+    over["layers"] = ",".join(g for g in LAYER_GROUPS if g in groups) or "none"
     return dataclasses.replace(LogConfig(), **over)
 
 

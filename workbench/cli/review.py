@@ -87,8 +87,10 @@ def _inputs(labels: Path | str | None, checkpoint: str | None) -> list[str]:
 def log_args(
     scene: Path | str, frame: int, labels: Path | str | None, checkpoint: str | None = None
 ) -> list[str]:
-    """``semanticflow log``'s arguments for one frame (after the program name)."""
-    return ["log", str(scene), "--frames", f"{frame}:{frame + 1}", *_inputs(labels, checkpoint)]
+    """``semanticflow log``'s arguments for one frame (after the program name): every
+    layer, the loss heatmaps and ICP residuals included (one frame is small)."""
+    return ["log", str(scene), "--frames", f"{frame}:{frame + 1}", "--layers", "all",
+            *_inputs(labels, checkpoint)]  # fmt: skip
 
 
 def open_commands(
@@ -112,18 +114,26 @@ def open_commands(
 
 
 def ab_commands(
-    scene: Path | str, frame: int, labels: Path | str | None, ck_a: str | None, ck_b: str | None
+    scene: Path | str,
+    frame: int,
+    labels: Path | str | None,
+    pred_a: Path | str,
+    pred_b: Path | str,
+    ck_a: str | None = None,
+    ck_b: str | None = None,
 ) -> dict[str, str]:
-    """The commands that open ``frame`` with both models: a recording of each, opened
-    together in one Rerun viewer (its recording list switches A and B), and a Viser
-    viewer of each, A on port 8080 and B on 8081."""
-    a = open_commands(scene, frame, labels, ck_a, "_A", 8080)
-    b = open_commands(scene, frame, labels, ck_b, "_B", 8081)
-    both = f"rerun review_frame_{frame}_A.rrd review_frame_{frame}_B.rrd"
-    return {
-        "rerun": " && ".join([a["rerun"], b["rerun"], both]),
-        "viser": f"{a['viser']} & {b['viser']}",
-    }
+    """The commands that open ``frame`` with both models: one A/B recording of the two
+    predictions files reviewed (``log --pred A --compare-pred B``: B beside A and the
+    delta), and the Viser viewer with both checkpoints when the files record them."""
+    log = ["semanticflow", *log_args(scene, frame, labels), "--pred", str(pred_a),
+           "--compare-pred", str(pred_b)]  # fmt: skip
+    rrd = f"review_frame_{frame}_AB.rrd"
+    out = {"rerun": f"{shlex.join([*log, '--save', rrd])} && {shlex.join(['rerun', rrd])}"}
+    if ck_a and ck_b:
+        view = ["semanticflow", "view", str(scene), "--frame", str(frame),
+                *_inputs(labels, ck_a), "--compare", ck_b]  # fmt: skip
+        out["viser"] = shlex.join(view)
+    return out
 
 
 def entry_checkpoint(e: ReviewEntry, checkpoint: str | None) -> str | None:
@@ -170,7 +180,7 @@ def _commands(rep: ReviewReport, frame: int, labels, checkpoint, ck_b, e=None) -
     """What opens ``frame`` (for entry ``e``): both models in an A/B review, else the one
     behind the predictions where they are reviewed."""
     if rep.compare is not None:
-        return ab_commands(rep.scene, frame, labels, checkpoint, ck_b)
+        return ab_commands(rep.scene, frame, labels, rep.pred, rep.compare, checkpoint, ck_b)
     ck = checkpoint if e is None else entry_checkpoint(e, checkpoint)
     return open_commands(rep.scene, frame, labels, ck)
 

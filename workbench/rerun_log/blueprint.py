@@ -7,9 +7,10 @@ from __future__ import annotations
 from . import entities as E
 
 # Visible when the recording opens; every other layer is one click away in the tree.
-SCENE_LAYERS = (E.PC0, E.CLUSTERS, E.FLOW_PRED, E.FLOW_GT, E.TRAJECTORY)
+# pc0 holds frame t off the ground and ground the rest: shown together, the whole sweep.
+SCENE_LAYERS = (E.PC0, E.GROUND, E.CLUSTERS, E.FLOW_PRED, E.FLOW_GT, E.TRAJECTORY)
 HIDDEN_IN_SCENE = (
-    E.PC1, E.GROUND, E.DYNAMIC, E.CLUSTERS_RAW, E.ICP_RESIDUALS, E.GRU, E.FLOW_EPE,
+    E.PC1, E.DYNAMIC, E.CLUSTERS_RAW, E.ICP_RESIDUALS, E.GRU, E.FLOW_EPE,
     E.FLOW_CONFUSION, E.INSTANCES, E.LOSS, E.COMPARE,
 )  # fmt: skip
 
@@ -26,7 +27,7 @@ def compare_tab(rrb):
     """A and B side by side (the same eye, following the car: Rerun 0.41 cannot link
     two views' cameras while you drag, so both start from one), the delta below, and
     both models' metrics beside."""
-    common = [f"+ {E.PC0}", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"]
+    common = [f"+ {E.PC0}", f"+ {E.GROUND}", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"]
     a = rrb.Spatial3DView(
         name="A", origin=E.WORLD, eye_controls=_eye(rrb), background=(18, 18, 24),
         contents=[*common, f"+ {E.FLOW_PRED}", f"+ {E.FLOW_EPE}", f"+ {E.INSTANCES_PRED}"],
@@ -91,7 +92,7 @@ def default_blueprint(compare: bool = False):
     gru = rrb.Spatial3DView(
         name="GRU iterations",
         origin=E.WORLD,
-        contents=[f"+ {E.GRU}/**", f"+ {E.PC0}", f"+ {E.EGO}"],
+        contents=[f"+ {E.GRU}/**", f"+ {E.PC0}", f"+ {E.GROUND}", f"+ {E.EGO}"],
         eye_controls=_eye(rrb),
         background=(18, 18, 24),
     )  # fmt: skip

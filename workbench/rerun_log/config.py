@@ -5,6 +5,44 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from semanticflow_core.config import Config, param
+from semanticflow_core.errors import InputError
+
+#: The layer groups ``--layers`` chooses from, each a few entities of the tree.
+LAYER_GROUPS = {
+    "lidar": "points of t and t+1 off the ground, and the ground of t",
+    "coarse": "ψ and the clusters before and after consensus",
+    "icp": "the ego ICP's residuals",
+    "flow": "predicted and ground-truth arrows, and the EPE",
+    "confusion": "static/dynamic right or wrong, per point",
+    "instances": "predicted and ground-truth moving instances",
+    "slots": "the mask argmax (the paper's l̂)",
+    "gru": "each GRU iteration's flow arrows",
+    "gru_labels": "each GRU iteration's mask argmax",
+    "losses": "a per-point heatmap of every loss term",
+}
+#: The default: what the Scene and Errors views start from, about 30 bytes a point; the
+#: heavy diagnostic layers (losses alone are 34 bytes a point) are one flag away.
+DEFAULT_LAYERS = ("lidar", "coarse", "flow", "instances", "gru")
+
+
+def parse_layers(text: str) -> frozenset[str]:
+    """``default``, ``all`` and group names, comma-separated, as a set of groups."""
+    out: set[str] = set()
+    for item in (t.strip() for t in text.split(",")):
+        if item == "none":  # e.g. --layers lidar --no-... left nothing: metrics only
+            continue
+        if item == "default":
+            out |= set(DEFAULT_LAYERS)
+        elif item == "all":
+            out |= set(LAYER_GROUPS)
+        elif item in LAYER_GROUPS:
+            out.add(item)
+        else:
+            raise InputError(
+                "--layers", f"unknown layer group {item!r}; one of default, all, "
+                f"{', '.join(LAYER_GROUPS)}"
+            )  # fmt: skip
+    return frozenset(out)
 
 
 @dataclass(frozen=True)
@@ -34,5 +72,16 @@ class LogConfig(Config):
     )
     point_radius_px: float = param(1.5, "point radius (UI points)", lo=0.1, hi=20.0, step=0.1)
     arrow_radius_m: float = param(0.06, "arrow shaft radius (m)", lo=0.0, hi=1.0, step=0.01)
-    gru: bool = param(True, "log each GRU iteration's flow and labels (timeline gru_iter)")
-    losses: bool = param(True, "log a per-point heatmap for every loss term")
+    layers: str = param(
+        "default",
+        "the layer groups logged, comma-separated: default (lidar, coarse, flow, instances, "
+        "gru), all, or group names (LAYER_GROUPS), e.g. default,losses",
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        parse_layers(self.layers)  # a bad name fails before a recording is opened
+
+    def has(self, group: str) -> bool:
+        """Whether layer group ``group`` is logged."""
+        return group in parse_layers(self.layers)

@@ -24,6 +24,8 @@ from .config import LogConfig
 from .logger import FrameLogger, log_static
 from .setup import APP_ID, import_rerun
 
+# Every layer but the GRU iterations: the live view shows one validation frame per update.
+LIVE_LAYERS = "lidar,coarse,icp,flow,confusion,instances,slots,losses"
 STEP = "step"
 
 
@@ -108,7 +110,7 @@ class LiveView:
             labs = [lab for _, lab in label_frames(s, frame, frame + 2, coarse, context=2)]
         self.frame = frame
         self.labels, self.labels1 = labs
-        self.logger = FrameLogger(rec, LogConfig(gru=False))
+        self.logger = FrameLogger(rec, LogConfig(layers=LIVE_LAYERS))
         log_static(rec, {"train": cfg.to_dict(), "validation": {"scene": str(scene),
                                                                  "frame": frame}})  # fmt: skip
         self._total = cfg.steps

@@ -19,7 +19,7 @@ from semanticflow_core.inspect.compare import EPE_DELTA, ab_delta
 from .. import palette
 from ..frame_geometry import display_motion, pc1_in_t
 from . import entities as E
-from .config import LogConfig
+from .config import LogConfig, parse_layers
 from .layers import (
     PSI_NAMES,
     arrow_selection,
@@ -76,6 +76,7 @@ class FrameLogger:
     def __init__(self, rec, cfg: LogConfig | None = None, configs: dict[str, dict] | None = None):
         self.rec = rec
         self.cfg = cfg or LogConfig()
+        self.groups = parse_layers(self.cfg.layers)
         self.configs = configs or {}  # shown in every frame's document
         self._track: list[np.ndarray] = []
         self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # index, pose, motion
@@ -101,15 +102,15 @@ class FrameLogger:
         self.set_time(state)
         pose = self.pose(state)
         self.log_ego(state, pose)
-        self.log_lidar(state)
+        if "lidar" in self.groups:
+            self.log_lidar(state)
         self.log_coarse(state)
         if state.prediction is not None:
             self.log_flow(state)
             self.log_instances(state)
-            if self.cfg.losses:
+            if "losses" in self.groups:
                 self.log_losses(state)
-            if self.cfg.gru and state.prediction.output is not None:
-                self.log_gru(state)
+            self.log_gru(state)
             self.set_time(state)
         if compare is not None:
             self.log_compare(state, compare)
@@ -157,26 +158,34 @@ class FrameLogger:
         )
 
     def log_lidar(self, state: FrameState) -> None:
+        """Frame t's points off the ground (pc0) and on it (ground): no point is sent
+        twice, and together they are the sweep. t+1 without its ground (pc1), when its
+        labels are known: t's ground already shows where the road is."""
         f0 = state.pair.frame0
-        self._points(E.PC0, f0.points, [palette.FRAME0])
-        self._points(E.PC1, pc1_in_t(state), [palette.FRAME1])
         g = state.labels.ground.astype(bool)
+        self._points(E.PC0, f0.points[~g], [palette.FRAME0])
+        pc1 = pc1_in_t(state)
+        if state.labels1 is not None and len(state.labels1.ground) == len(pc1):
+            pc1 = pc1[~state.labels1.ground.astype(bool)]
+        self._points(E.PC1, pc1, [palette.FRAME1])
         self._points(E.GROUND, f0.points[g], [palette.GROUND])
 
     def log_coarse(self, state: FrameState) -> None:
-        pts = state.pair.frame0.points
-        src = psi_sources(state)
-        m = src > 0
-        rec = state.trace.stage("coarse/dynamic", state.timestamp_ns)
-        values = {"ratio": rec["ratio"][m]} if "ratio" in rec else {}
-        self._points(E.DYNAMIC, pts[m], class_ids=src[m], **values)
-        lab = state.labels
-        self.rec.log(E.COARSE, _instance_context(ids_in(lab.cluster_raw, lab.cluster), "cluster"))
-        for path, ids in ((E.CLUSTERS_RAW, lab.cluster_raw), (E.CLUSTERS, lab.cluster)):
-            m = ids > 0
-            self._points(path, pts[m], class_ids=ids[m], radius=2.5 * self.cfg.point_radius_px)
+        if "coarse" in self.groups:
+            pts = state.pair.frame0.points
+            src = psi_sources(state)
+            m = src > 0
+            rec = state.trace.stage("coarse/dynamic", state.timestamp_ns)
+            values = {"ratio": rec["ratio"][m]} if "ratio" in rec else {}
+            self._points(E.DYNAMIC, pts[m], class_ids=src[m], **values)
+            lab = state.labels
+            ctx = _instance_context(ids_in(lab.cluster_raw, lab.cluster), "cluster")
+            self.rec.log(E.COARSE, ctx)
+            for path, ids in ((E.CLUSTERS_RAW, lab.cluster_raw), (E.CLUSTERS, lab.cluster)):
+                m = ids > 0
+                self._points(path, pts[m], class_ids=ids[m], radius=2.5 * self.cfg.point_radius_px)
         icp = state.trace.stage("coarse/ego", state.timestamp_ns)
-        if "source_points" in icp and len(icp["source_points"]):
+        if "icp" in self.groups and "source_points" in icp and len(icp["source_points"]):
             res = icp["residual"].astype(np.float32)
             self._points(
                 E.ICP_RESIDUALS,
@@ -186,6 +195,8 @@ class FrameLogger:
             )
 
     def log_flow(self, state: FrameState, at=_same) -> None:
+        if "flow" not in self.groups:
+            return
         pred = state.prediction
         pts = state.pair.frame0.points
         v = arrow_vectors(pts, pred.flow, display_motion(state)[0], self.cfg)
@@ -202,33 +213,39 @@ class FrameLogger:
         """Ground-truth arrows, the confusion (of the model, else of ψ) and the moving
         ground-truth objects."""
         f = state.pair.frame0
-        ok = f.valid_flow_mask()
-        v = arrow_vectors(f.points, f.flow, display_motion(state)[0], self.cfg)
-        v[~ok] = 0.0  # invalid ground truth draws no arrow
-        sel = arrow_selection(v, self.cfg)
-        self._arrows(E.FLOW_GT, f.points[sel], v[sel], [palette.GT_ARROW])
-        m = scored(state)
-        self._points(E.FLOW_CONFUSION, f.points[m], class_ids=state.confusion[m])
-        ids = state.gt_objects
-        m = ids > 0
-        self._points(E.INSTANCES_GT, f.points[m], class_ids=ids[m],
-                     radius=2.5 * self.cfg.point_radius_px,
-                     context=_instance_context(ids_in(ids), "object"))  # fmt: skip
+        if "flow" in self.groups:
+            ok = f.valid_flow_mask()
+            v = arrow_vectors(f.points, f.flow, display_motion(state)[0], self.cfg)
+            v[~ok] = 0.0  # invalid ground truth draws no arrow
+            sel = arrow_selection(v, self.cfg)
+            self._arrows(E.FLOW_GT, f.points[sel], v[sel], [palette.GT_ARROW])
+        if "confusion" in self.groups:
+            m = scored(state)
+            self._points(E.FLOW_CONFUSION, f.points[m], class_ids=state.confusion[m])
+        if "instances" in self.groups:
+            ids = state.gt_objects
+            m = ids > 0
+            self._points(E.INSTANCES_GT, f.points[m], class_ids=ids[m],
+                         radius=2.5 * self.cfg.point_radius_px,
+                         context=_instance_context(ids_in(ids), "object"))  # fmt: skip
 
     def log_instances(self, state: FrameState, at=_same) -> None:
+        """The instances bench scores, and (group ``slots``) the mask argmax."""
         pred = state.prediction
         pts, r = state.pair.frame0.points, 2.5 * self.cfg.point_radius_px
-        m = pred.instance > 0
-        ctx = _instance_context(ids_in(pred.instance), "instance")
-        self._points(
-            at(E.INSTANCES_PRED), pts[m], class_ids=pred.instance[m], radius=r,
-            score=pred.instance_score[m], context=ctx,
-        )  # fmt: skip
-        m = pred.label > 0
-        self._points(
-            at(E.INSTANCES_SLOTS), pts[m], class_ids=pred.label[m], radius=r, score=pred.score[m],
-            context=_instance_context(ids_in(pred.label), "slot"),
-        )  # fmt: skip
+        if "instances" in self.groups:
+            m = pred.instance > 0
+            self._points(
+                at(E.INSTANCES_PRED), pts[m], class_ids=pred.instance[m], radius=r,
+                score=pred.instance_score[m],
+                context=_instance_context(ids_in(pred.instance), "instance"),
+            )  # fmt: skip
+        if "slots" in self.groups:
+            m = pred.label > 0
+            self._points(
+                at(E.INSTANCES_SLOTS), pts[m], class_ids=pred.label[m], radius=r,
+                score=pred.score[m], context=_instance_context(ids_in(pred.label), "slot"),
+            )  # fmt: skip
 
     def log_losses(self, state: FrameState) -> None:
         pts = state.pair.frame0.points
@@ -238,7 +255,11 @@ class FrameLogger:
                          **{term: view.per_point[ok]})  # fmt: skip
 
     def log_gru(self, state: FrameState, at=_same) -> None:
+        """Each GRU iteration's arrows (group ``gru``) and mask argmax (``gru_labels``) on
+        the gru_iter timeline; nothing for a prediction read from a file."""
         pred = state.prediction
+        if pred.output is None or not {"gru", "gru_labels"} & self.groups:
+            return
         pts = state.pair.frame0.points
         rec = state.trace.stage("model/gru", state.timestamp_ns)
         k_max = sum(1 for key in rec if key.startswith("flow_"))
@@ -249,7 +270,10 @@ class FrameLogger:
         for k in range(1, k_max + 1):
             self.set_time(state, k)
             v = arrow_vectors(pts, rec[f"flow_{k}"], motion, self.cfg)
-            self._arrows(at(E.GRU_FLOW), pts[sel], v[sel], [palette.PRED_ARROW])
+            if "gru" in self.groups:
+                self._arrows(at(E.GRU_FLOW), pts[sel], v[sel], [palette.PRED_ARROW])
+            if "gru_labels" not in self.groups:
+                continue
             lab = rec[f"label_{k}"]
             m = lab > 0
             self._points(at(E.GRU_LABELS), pts[m], class_ids=lab[m],
@@ -262,9 +286,8 @@ class FrameLogger:
         rr = _rr()
         self.log_flow(b, at=E.compared)
         self.log_instances(b, at=E.compared)
-        if self.cfg.gru and b.prediction.output is not None:
-            self.log_gru(b, at=E.compared)
-            self.set_time(a)
+        self.log_gru(b, at=E.compared)
+        self.set_time(a)
         delta, kind = ab_delta(a, b)
         pts = a.pair.frame0.points
         if kind == EPE_DELTA:
