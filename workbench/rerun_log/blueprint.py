@@ -27,7 +27,8 @@ def compare_tab(rrb):
     """A and B side by side (the same eye, following the car: Rerun 0.41 cannot link
     two views' cameras while you drag, so both start from one), the delta below, and
     both models' metrics beside."""
-    common = [f"+ {E.PC0}", f"+ {E.GROUND}", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"]
+    # The EPE layer draws the points off the ground; pc0 would cover it.
+    common = [f"+ {E.GROUND}", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"]
     a = rrb.Spatial3DView(
         name="A", origin=E.WORLD, eye_controls=_eye(rrb), background=(18, 18, 24),
         contents=[*common, f"+ {E.FLOW_PRED}", f"+ {E.FLOW_EPE}", f"+ {E.INSTANCES_PRED}"],
@@ -45,14 +46,19 @@ def compare_tab(rrb):
     )  # fmt: skip
     metrics = rrb.Vertical(
         rrb.TimeSeriesView(
-            name="A vs B: flow EPE (m)",
+            name="A vs B: 3-way and FD EPE (m)",
             origin=f"{E.METRICS}/compare",
-            contents=["+ $origin/*/flow/**", "- $origin/*/flow/bucket/**"],
+            contents=[f"+ $origin/{m}/flow/{k}" for m in "AB" for k in ("three_way", "fd")],
         ),
         rrb.TimeSeriesView(
             name="A vs B: segmentation",
             origin=f"{E.METRICS}/compare",
-            contents=["+ $origin/*/seg/**"],
+            contents=[
+                "+ $origin/A/seg/pq",
+                "+ $origin/B/seg/pq",
+                "+ $origin/A/seg/f1",
+                "+ $origin/B/seg/f1",
+            ],  # fmt: skip
         ),
     )
     return rrb.Horizontal(
