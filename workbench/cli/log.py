@@ -117,7 +117,6 @@ def log_scene(
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.scene_range import parse_frames
-    from semanticflow_core.eval.evaluate import open_predictions
     from semanticflow_core.inspect import inspect_scene, load_setup
     from semanticflow_core.inspect.compare import compare_state
 
@@ -137,12 +136,8 @@ def log_scene(
         lab = open_labels(labels, scene) if labels else None
         model = load_setup(checkpoint, device, preset) if checkpoint else None
         model_b = load_setup(compare, device, preset) if compare else None
-        opened = {}
-        for path in (pred, compare_pred):
-            if path is not None:
-                opened[path] = files.enter_context(open_predictions(path, scene, wanted))
-        read_a = _reader(opened, pred)
-        read_b = _reader(opened, compare_pred)
+        read_a = _reader(files, pred, scene, wanted)
+        read_b = _reader(files, compare_pred, scene, wanted)
         configs = {"coarse": coarse.to_dict(), "log": cfg.to_dict()}
         if lab is not None:
             configs["coarse (labels file)"] = lab.attrs.get("config", {})
@@ -189,11 +184,13 @@ def _check_models(checkpoint, pred, compare, compare_pred) -> None:
         raise InputError(flag, "needs model A: --checkpoint A.pt or --pred A.h5")
 
 
-def _reader(opened: dict, path: Path | None):
-    """``(index, pair) -> Prediction`` from the open predictions file of ``path``."""
+def _reader(files: ExitStack, path: Path | None, scene, wanted: list[int]):
+    """``(index, pair) -> Prediction`` from the predictions file ``path``, opened (and
+    checked against the ``wanted`` frames of ``scene``) into ``files``; None without one."""
     if path is None:
         return None
+    from semanticflow_core.eval.evaluate import open_predictions
     from semanticflow_core.inspect.predictions import file_prediction
 
-    f = opened[path]
+    f = files.enter_context(open_predictions(path, scene, wanted))
     return lambda i, pair: file_prediction(f, pair, path, i)

@@ -81,7 +81,3 @@ class LogConfig(Config):
     def __post_init__(self) -> None:
         super().__post_init__()
         parse_layers(self.layers)  # a bad name fails before a recording is opened
-
-    def has(self, group: str) -> bool:
-        """Whether layer group ``group`` is logged."""
-        return group in parse_layers(self.layers)
