@@ -202,6 +202,34 @@ def scene_files(root: str | Path) -> list[Path]:
     return paths
 
 
+def pooled_scene_files(roots: list[str | Path]) -> list[Path]:
+    """The scenes of several roots (files or folders, :func:`scene_files`), in order; a
+    scene named twice is refused, since training would count its pairs twice."""
+    out: list[Path] = []
+    for root in roots:
+        out += scene_files(root)
+    seen: dict[Path, Path] = {}
+    for path in out:
+        real = path.resolve()
+        if real in seen:
+            raise InputError(path, f"the same scene as {seen[real]}, given twice")
+        seen[real] = path
+    return out
+
+
+def distinct_names(paths: list[Path]) -> list[str]:
+    """A file name per scene that no other of ``paths`` shares: the name itself, or
+    ``<folder>_<name>`` where two folders hold a ``scene_000.h5`` each (per-scene caches
+    are keyed by it)."""
+    counts: dict[str, int] = {}
+    for p in paths:
+        counts[p.name] = counts.get(p.name, 0) + 1
+    names = [p.name if counts[p.name] == 1 else f"{p.parent.name}_{p.name}" for p in paths]
+    if len(set(names)) < len(names):  # the same folder name twice: fall back on the index
+        names = [f"{k:04d}_{p.name}" for k, p in enumerate(paths)]
+    return names
+
+
 def open_scene(path: str | Path) -> Scene:
     """Open a scene file for lazy reading (raises :class:`InputError` on a bad file)."""
     return Scene(path)

@@ -14,7 +14,7 @@ from ..coarse.config import CoarseConfig
 from ..coarse.ground import ground_mask
 from ..coarse.labels_file import default_labels_path, open_labels, up_to_date, write_labels
 from ..coarse.pipeline import label_scene
-from ..data.scene import Scene
+from ..data.scene import Scene, distinct_names
 from ..errors import InputError
 from ..geometry import transform_points
 from ..losses.neighbourhoods import SmcGraph
@@ -52,13 +52,13 @@ def prepare_labels(
     """A label file per scene: the scene's own sidecar when it is up to date with ``cfg``,
     else one computed into ``cache_dir`` (the user's data folder is never written)."""
     out = []
-    for path in scenes:
+    for path, name in zip(scenes, distinct_names(scenes), strict=True):
         with Scene(path) as scene:
             beside = default_labels_path(path)
             if up_to_date(beside, scene, cfg):
                 out.append(beside)
                 continue
-            cached = cache_dir / beside.name
+            cached = default_labels_path(cache_dir / name)
             if not up_to_date(cached, scene, cfg):
                 if progress:
                     progress(f"pseudo-labelling {path.name}")
@@ -78,6 +78,7 @@ class TrainingPairs(torch.utils.data.Dataset):
         self.cfg = cfg
         self.cache = cache
         self.scenes = [Scene(p) for p in scenes]
+        self.names = distinct_names(list(scenes))  # cache entries of two scene_000.h5 apart
         if cfg.supervised:
             labels = []  # supervision and ground come from the scenes themselves
         self.labels = [open_labels(p, s) for p, s in zip(labels, self.scenes, strict=False)]
@@ -96,7 +97,7 @@ class TrainingPairs(torch.utils.data.Dataset):
 
     def cached_path(self, k: int, folder: Path) -> Path:
         s, i = self.index[k]
-        return entry_path(folder, self.scenes[s].path.name, i)
+        return entry_path(folder, self.names[s], i)
 
     def __getitem__(self, k: int) -> TrainSample:
         if self.cache is not None:

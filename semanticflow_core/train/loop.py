@@ -28,7 +28,7 @@ import torch
 import torch.distributed as dist
 
 from ..atomic import atomic_path
-from ..data.scene import scene_files
+from ..data.scene import pooled_scene_files
 from ..errors import InputError
 from ..losses.terms import loss_terms, total
 from ..model.network import SemanticFlowNet
@@ -92,7 +92,7 @@ class StepBatches(torch.utils.data.Sampler):
 
 def train(
     cfg: TrainConfig,
-    data: Path,
+    data: Path | list[Path],
     run_dir: Path,
     resume: bool = False,
     device: str | None = None,
@@ -100,9 +100,10 @@ def train(
     message: Callable[[str], None] | None = None,
     on_step: Callable[[int, SemanticFlowNet], None] | None = None,
     prepare_progress: Callable[[int, int], None] | None = None,
-    val_data: Path | None = None,
+    val_data: Path | list[Path] | None = None,
 ) -> TrainResult:
-    """Train per ``cfg`` on the scenes in ``data`` into ``run_dir``.
+    """Train per ``cfg`` on the scenes in ``data`` (a scene file or folder, or a list of
+    them, pooled) into ``run_dir``.
 
     ``progress(step, steps, logs)`` gets every step's loss terms; ``on_step(step, model)``
     (rank 0 only) may look at the model after the step, e.g. a live view predicting a
@@ -132,8 +133,8 @@ def train(
     # Read before the labels and the cache are built, so a bad --init fails at once.
     init = initial_weights(cfg) if cfg.init and not resume else None
 
-    scenes = scene_files(Path(data))
-    val_scenes = scene_files(Path(val_data)) if val_data is not None and cfg.val_every else []
+    scenes = pooled_scene_files(_paths(data))
+    val_scenes = pooled_scene_files(_paths(val_data)) if val_data and cfg.val_every else []
     select = f"val/{cfg.select_by}"
     best = best_so_far(run_dir / "metrics.jsonl", select, start) if resume else None
     labels: list[Path] = []
@@ -256,6 +257,10 @@ def train(
     if world > 1:
         dist.destroy_process_group()
     return TrainResult(cfg.steps, loss_value, run_dir, identical)
+
+
+def _paths(given: Path | list[Path]) -> list[Path]:
+    return [Path(p) for p in given] if isinstance(given, list | tuple) else [Path(given)]
 
 
 def initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor]:

@@ -18,7 +18,13 @@ def register(sub) -> None:
     from semanticflow_core.train.config import PRESETS, TrainConfig  # torch-free
 
     t = sub.add_parser("train", help="train SemanticFlow (self-supervised or supervised)")
-    t.add_argument("--data", type=Path, required=True, help="a scene file or a folder of them")
+    t.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="scene files or folders of them (pooled)",
+    )
     t.add_argument("--preset", default="tiny", help=f"one of: {', '.join(PRESETS)}")
     t.add_argument("--config", type=Path, help="a TrainConfig as JSON (instead of --preset)")
     t.add_argument("--out", type=Path, required=True, help="run folder")
@@ -34,7 +40,8 @@ def register(sub) -> None:
     t.add_argument(
         "--val",
         type=Path,
-        help="validation scenes with ground truth (a file or folder), scored every "
+        nargs="+",
+        help="validation scenes with ground truth (files or folders, pooled), scored every "
         "--val-every steps into metrics.jsonl; the best is kept as best.pt",
     )
     t.add_argument(
@@ -183,12 +190,11 @@ def train(args: argparse.Namespace) -> int:
 
 
 def _live_view(args: argparse.Namespace, cfg):
-    from semanticflow_core.data import scene_files
-    from semanticflow_core.data.scene import Scene
+    from semanticflow_core.data.scene import Scene, pooled_scene_files
 
     from ..rerun_log.live import LiveView, open_live_stream
 
-    val = args.rerun_val or scene_files(args.data)[0]
+    val = args.rerun_val or pooled_scene_files(args.data)[0]
     with Scene(val) as s:
         frame = args.rerun_frame if args.rerun_frame is not None else s.num_pairs // 2
     device = args.device or "cpu"
@@ -254,14 +260,14 @@ def select(args: argparse.Namespace) -> int:
     import json
 
     from semanticflow_core.atomic import atomic_path
-    from semanticflow_core.data.scene import scene_files
+    from semanticflow_core.data.scene import pooled_scene_files
     from semanticflow_core.train.checkpoint import export_checkpoint
     from semanticflow_core.train.select import candidates, select_checkpoint
 
     if args.pairs < 0:
         raise InputError("--pairs", f"must be 0 (all) or more, got {args.pairs}")
     paths = candidates(args.runs)
-    scenes = [s for v in args.val for s in scene_files(v)]
+    scenes = pooled_scene_files(args.val)
     bar = Bar("select", unit="checkpoint")
     try:
         sel = select_checkpoint(paths, scenes, args.key, args.pairs, args.device, progress=bar)

@@ -188,3 +188,47 @@ def test_validation_lines_and_best_checkpoint(data, tmp_path):
         select_checkpoint(paths, [data / "scene.h5"], "pq")
     with pytest.raises(InputError, match="without periodic checkpoints"):
         candidates([data])
+
+
+def test_distinct_names_keep_unique_names_and_tell_folders_apart(tmp_path):
+    from semanticflow_core.data.scene import distinct_names
+
+    a, b = tmp_path / "default" / "scene_000.h5", tmp_path / "varied" / "scene_000.h5"
+    c = tmp_path / "varied" / "scene_001.h5"
+    assert distinct_names([a, c]) == ["scene_000.h5", "scene_001.h5"]
+    assert distinct_names([a, b, c]) == [
+        "default_scene_000.h5",
+        "varied_scene_000.h5",
+        "scene_001.h5",
+    ]
+    twin = tmp_path / "x" / "default" / "scene_000.h5"  # the same folder name twice
+    assert distinct_names([a, twin]) == ["0000_scene_000.h5", "0001_scene_000.h5"]
+
+
+def test_two_folders_with_same_named_scenes_train_apart(sim_scene, sim_scene_noiseless, tmp_path):
+    """Two folders' scene.h5 pool into one run: each keeps its own labels and cached
+    pairs (keyed by name, they once overwrote each other); a scene given twice is refused."""
+    import numpy as np
+
+    from semanticflow_core.train.data import TrainingPairs
+    from semanticflow_core.train.pair_cache import cache_folder
+
+    folders = [tmp_path / "a", tmp_path / "b"]
+    for d, src in zip(folders, (sim_scene, sim_scene_noiseless), strict=True):
+        d.mkdir()
+        shutil.copy(src, d / "scene.h5")
+    one = dataclasses.replace(FAST, steps=1, checkpoint_every=1)
+    _run(one, folders, tmp_path / "run")
+    labels = sorted(p.name for p in (tmp_path / "run" / "labels").iterdir())
+    assert labels == ["a_scene.labels.h5", "b_scene.labels.h5"]
+    scenes = [d / "scene.h5" for d in folders]
+    lab = [tmp_path / "run" / "labels" / n for n in labels]
+    pairs = TrainingPairs(scenes, lab, one)
+    cache = cache_folder(tmp_path / "run", one, pairs.scenes)
+    assert len(list(cache.glob("*.npz"))) == len(pairs)
+    last = len(pairs) - 1  # a pair of b's scene: its cached entry is b's, not a's
+    pairs.cache = cache
+    assert pairs.cached_path(last, cache).name.startswith("b_scene")
+    np.testing.assert_array_equal(pairs[last].pc0, pairs.compute(last).pc0)
+    with pytest.raises(InputError, match="given twice"):
+        _run(one, [folders[0], folders[0] / "scene.h5"], tmp_path / "twice")
