@@ -102,3 +102,16 @@ def test_a_killed_training_resumes_to_the_uninterrupted_weights(sim_scene, tmp_p
     steps = [json.loads(x)["step"] for x in metrics.read_text().splitlines()]
     assert steps == sorted(set(steps)) and steps[-1] == 8  # the curve has no repeats
     assert np.isfinite([json.loads(x)["total"] for x in metrics.read_text().splitlines()]).all()
+
+
+@pytest.mark.parametrize("source", ["av2", "kitti"])
+def test_a_killed_convert_leaves_no_scene_and_reruns(source, request, tmp_path):
+    src = request.getfixturevalue({"av2": "av2_log", "kitti": "kitti_seq"}[source])
+    out = tmp_path / "out.h5"
+    args = ["convert", source, src, out]
+    _kill_when(_cli(*args), _part(tmp_path, out.name))
+    assert not out.exists()  # killed while writing: nothing under the final name
+    res = subprocess.run(_cli(*args), capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    with h5py.File(out, "r") as f:
+        assert len(f.keys()) == {"av2": 2, "kitti": 6}[source]  # every sweep
