@@ -132,7 +132,7 @@ def open_av2_log(root: str | Path) -> AV2Log:
     stamps.sort()
 
     pose_cols = read_columns(root / "city_SE3_egovehicle.feather", ["timestamp_ns", *_POSE_COLS])
-    poses = _se3_rows(pose_cols)
+    poses = _se3_rows(pose_cols, root / "city_SE3_egovehicle.feather")
     pose_by_ts = {int(t): poses[i] for i, t in enumerate(pose_cols["timestamp_ns"])}
 
     sensor_pose = None
@@ -141,7 +141,7 @@ def open_av2_log(root: str | Path) -> AV2Log:
         c = read_columns(calib, ["sensor_name", *_POSE_COLS])
         names = list(c["sensor_name"])
         if REFERENCE_LIDAR in names:
-            sensor_pose = _se3_rows(c)[names.index(REFERENCE_LIDAR)]
+            sensor_pose = _se3_rows(c, calib)[names.index(REFERENCE_LIDAR)]
 
     log = AV2Log(
         root=root,
@@ -155,7 +155,7 @@ def open_av2_log(root: str | Path) -> AV2Log:
         a = read_columns(ann, _CUBOID_COLS)
         # Instance ids follow the sorted track uuids, so they do not depend on row order.
         log.track_ids = {u: i + 1 for i, u in enumerate(sorted(set(a["track_uuid"])))}
-        T = _se3_rows(a)
+        T = _se3_rows(a, ann)
         for ts in np.unique(a["timestamp_ns"]):
             rows = np.flatnonzero(a["timestamp_ns"] == ts)
             log.cuboids[int(ts)] = Cuboids(
@@ -197,10 +197,19 @@ def convert_av2(
         return w.count
 
 
-def _se3_rows(cols: dict) -> np.ndarray:
-    """(K, 4, 4) float64 transforms from quaternion and translation columns."""
-    q = np.stack([cols["qw"], cols["qx"], cols["qy"], cols["qz"]], axis=1)
-    t = np.stack([cols["tx_m"], cols["ty_m"], cols["tz_m"]], axis=1)
+def _se3_rows(cols: dict, path: Path) -> np.ndarray:
+    """(K, 4, 4) float64 transforms from quaternion and translation columns of ``path``;
+    a row that is not a rotation and a finite translation is refused."""
+    try:
+        q = np.stack([cols["qw"], cols["qx"], cols["qy"], cols["qz"]], axis=1).astype(np.float64)
+        t = np.stack([cols["tx_m"], cols["ty_m"], cols["tz_m"]], axis=1).astype(np.float64)
+    except (TypeError, ValueError):
+        raise InputError(path, "pose columns (qw ... tz_m) that are not numbers") from None
+    norm = np.linalg.norm(q, axis=1) if len(q) else np.zeros(0)
+    bad = ~(np.isfinite(norm) & (norm > 1e-6) & np.isfinite(t).all(axis=1))
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise InputError(path, f"row {k}: not a unit quaternion and a finite translation")
     R = quat_to_mat(q)
     return (
         np.stack([make_se3(R[i], t[i]) for i in range(len(q))]) if len(q) else np.zeros((0, 4, 4))

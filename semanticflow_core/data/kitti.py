@@ -55,7 +55,10 @@ def read_calib(path: str | Path) -> np.ndarray:
     for line in path.read_text(errors="replace").splitlines():
         key, _, rest = line.partition(":")
         if key.strip() in ("Tr", "Tr_velo_to_cam"):
-            return _rows_3x4(path, rest)[0]
+            rows = _rows_3x4(path, rest)
+            if len(rows) != 1:  # "Tr:" with nothing after it
+                raise InputError(path, "its Tr line is not 12 numbers (a KITTI 3 x 4 matrix)")
+            return rows[0]
     raise InputError(path, "has no Tr line (the Velodyne -> cam0 transform)")
 
 
@@ -113,6 +116,9 @@ def convert_kitti(
         if len(sec) <= max(index):
             raise InputError(times, f"{len(sec)} times for sweeps up to frame {max(index)}")
         stamps = [round(float(sec[i]) * 1e9) for i in index]
+        back = [k for k in range(1, len(stamps)) if stamps[k] <= stamps[k - 1]]
+        if back:
+            raise InputError(times, f"the time of sweep {index[back[0]]} is not after the last")
     else:
         stamps = [i * DEFAULT_DT_NS for i in index]
     lift = make_se3(np.eye(3), np.array([0.0, 0.0, LIDAR_HEIGHT_M]))  # ego <- lidar
