@@ -21,13 +21,13 @@ from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from semanticflow_core.data import open_scene  # noqa: E402
-from semanticflow_core.data.av2 import convert_av2  # noqa: E402
+from semanticflow_core.data.av2 import _CUBOID_COLS, _POSE_COLS, convert_av2  # noqa: E402
 from semanticflow_core.data.kitti import convert_kitti  # noqa: E402
 from semanticflow_core.errors import InputError  # noqa: E402
 from tests.conftest import fuzz  # noqa: E402
 
 SPECIAL = (0.0, 1.0, -1.0, 5.0, np.nan, np.inf, -np.inf, 1e30, -1e30)
-POSE = ("qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
+POSE = tuple(_POSE_COLS)
 IDENTITY = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 # Mostly intact files, so that most examples get past the first file to the next check.
 RARELY = st.sampled_from([False] * 19 + [True])  # not st.integers: it favours the bounds
@@ -82,15 +82,7 @@ def av2_logs(draw):
         ann = draw(
             table(
                 k,
-                (
-                    "timestamp_ns",
-                    "track_uuid",
-                    "category",
-                    "length_m",
-                    "width_m",
-                    "height_m",
-                    *POSE,
-                ),
+                tuple(_CUBOID_COLS),
                 {
                     "timestamp_ns": pa.array(
                         [stamps[i % len(stamps)] for i in range(k)], pa.int64()
