@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint bench bench-learning sample-logs checkpoint checkpoint-varied clean
+.PHONY: demo test lint bench bench-learning sample-logs checkpoint checkpoint-varied checkpoint-mix clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -96,6 +96,27 @@ checkpoint-varied: $(STAMP)
 	  $(BIN)/semanticflow train --data $(VTRAIN) --val $(VVAL) \
 	  --config checkpoints/tiny_varied.json --out $(VDATA)/tiny $$R
 	$(BIN)/semanticflow export-checkpoint $(VDATA)/tiny/best.pt checkpoints/tiny_varied.pt
+
+# Not shipped (docs/model.md, "Default and varied scenes pooled"): the shipped recipe on
+# the 64 default and the 80 varied training scenes pooled, validated on 3 default and 4
+# varied scenes, then selected on 48 default and 12 varied validation scenes, into
+# runs/tiny_mix/selected.pt (about 75 minutes of training). Better on simulated test
+# scenes than tiny.pt; it adds 0.1 m of flow to KITTI's static background.
+MIX_SELECT := runs/learning/val_12100_12x8 runs/learning/val_12200_36x8 runs/v2/val_12100_12x6v
+checkpoint-mix: $(STAMP)
+	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
+	$(BIN)/semanticflow simulate $(VTRAIN) --scenes 80 --frames 6 --seed 11000 --vary
+	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
+	$(BIN)/semanticflow simulate $(VVAL) --scenes 4 --frames 6 --seed 12000 --vary
+	$(BIN)/semanticflow simulate runs/learning/val_12100_12x8 --scenes 12 --frames 8 --seed 12100
+	$(BIN)/semanticflow simulate runs/learning/val_12200_36x8 --scenes 36 --frames 8 --seed 12200
+	$(BIN)/semanticflow simulate runs/v2/val_12100_12x6v --scenes 12 --frames 6 --seed 12100 --vary
+	$(BIN)/semanticflow label --jobs 2 $(TRAIN_DATA)/scene_???.h5 $(VTRAIN)/scene_???.h5
+	if [ -f runs/tiny_mix/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --data $(TRAIN_DATA) $(VTRAIN) --val $(VAL_DATA) $(VVAL) \
+	  --preset tiny --steps 4500 --out runs/tiny_mix $$R
+	$(BIN)/semanticflow select runs/tiny_mix --val $(MIX_SELECT) \
+	  --out runs/tiny_mix/selected.pt --json runs/tiny_mix/select.json
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache
