@@ -260,14 +260,14 @@ def select(args: argparse.Namespace) -> int:
     import json
 
     from semanticflow_core.atomic import atomic_path
-    from semanticflow_core.data.scene import pooled_scene_files
+    from semanticflow_core.data.scene import scene_files
     from semanticflow_core.train.checkpoint import export_checkpoint
     from semanticflow_core.train.select import candidates, select_checkpoint
 
     if args.pairs < 0:
         raise InputError("--pairs", f"must be 0 (all) or more, got {args.pairs}")
     paths = candidates(args.runs)
-    scenes = pooled_scene_files(args.val)
+    scenes = [s for v in args.val for s in scene_files(v)]  # a scene twice scores the same
     bar = Bar("select", unit="checkpoint")
     try:
         sel = select_checkpoint(paths, scenes, args.key, args.pairs, args.device, progress=bar)
