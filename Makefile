@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_train.py
 	$(BIN)/python benchmarks/bench_targets.py
 	$(BIN)/python benchmarks/bench_cli.py
+	$(BIN)/python benchmarks/bench_servers.py
 
 # Can the network learn? tiny_sup on 48 simulated scenes, scored on held-out seeds (~15 min).
 bench-learning: $(STAMP)
