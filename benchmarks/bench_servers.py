@@ -114,13 +114,12 @@ class Memory:
         self._t.join()
 
 
-def growth(samples: list[tuple[float, float]]) -> tuple[float, float, float]:
-    """(peak MB, MB at the half, MB gained over the second half) of ``samples``."""
+def growth(samples: list[tuple[float, float]]) -> tuple[float, float]:
+    """(peak MB, MB gained over the second half) of ``samples``."""
     mb = [m for _, m in samples]
     if len(mb) < 2:
-        return (mb[-1] if mb else float("nan"), float("nan"), float("nan"))
-    half = mb[len(mb) // 2]
-    return max(mb), half, mb[-1] - half
+        return (mb[-1] if mb else float("nan"), float("nan"))
+    return max(mb), mb[-1] - mb[len(mb) // 2]
 
 
 # --- the Viser viewer ------------------------------------------------------------------
@@ -266,7 +265,7 @@ def row(name: str, clients: int, times: list, errors: int, base: float, mem) -> 
     all_ = np.asarray(times, float)
     t = all_[np.isfinite(all_)] if np.isfinite(all_).any() else np.full(1, np.nan)
     med = float(np.median(t))
-    peak, half, gain = mem
+    peak, gain = mem
     return [
         name,
         clients,

@@ -205,7 +205,7 @@ def _se3_rows(cols: dict, path: Path) -> np.ndarray:
         t = np.stack([cols["tx_m"], cols["ty_m"], cols["tz_m"]], axis=1).astype(np.float64)
     except (TypeError, ValueError):
         raise InputError(path, "pose columns (qw ... tz_m) that are not numbers") from None
-    norm = np.linalg.norm(q, axis=1) if len(q) else np.zeros(0)
+    norm = np.linalg.norm(q, axis=1)
     bad = ~(np.isfinite(norm) & (norm > 1e-6) & np.isfinite(t).all(axis=1))
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
