@@ -3,8 +3,10 @@
 Keys per frame (DESIGN.md): ``dufo`` (N u8, coarse ψ), ``cluster`` (N int32, 0 = none),
 ``ego_motion`` (4,4, estimated; absent on the last frame). Extra keys for the workbench:
 ``ground`` (N bool), ``cluster_raw`` (N int32, before consensus), ``icp_fitness``,
-``icp_rmse`` and ``ego_source``. File attributes: the resolved config (JSON) and its
-digest, the scene's name and fingerprint, mean per-stage seconds, and the version.
+``icp_rmse`` and ``ego_source``, and ``point_valid`` (N bool) in a frame that lost invalid
+points (:mod:`..data.validity`: their rows hold ψ 0 and cluster 0). File attributes: the
+resolved config (JSON) and its digest, the scene's name and fingerprint, mean per-stage
+seconds, and the version.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from .. import __version__
 from ..data import checks
 from ..data.scene import Scene, SceneWriter, frame_where
+from ..data.validity import expand, valid_rows, with_validity
 from ..errors import InputError
 from .config import CoarseConfig
 from .pipeline import FrameLabels
@@ -32,7 +35,7 @@ def scene_fingerprint(scene: Scene) -> str:
     """Cheap identity of a scene from metadata only: timestamps and point counts."""
     h = hashlib.sha256()
     for i, ts in enumerate(scene.timestamps):
-        h.update(f"{ts}:{scene.num_points(i)};".encode())
+        h.update(f"{ts}:{scene.file_points(i)};".encode())
     return h.hexdigest()[:16]
 
 
@@ -75,18 +78,19 @@ def write_labels(
     }
     with SceneWriter(path, attrs=attrs) as w:
         for lab in labels:
+            valid = scene.point_valid(count)  # rows of the file's points, not the kept ones
             data = {
-                "dufo": lab.dufo.astype(np.uint8),
-                "cluster": lab.cluster.astype(np.int32),
-                "cluster_raw": lab.cluster_raw.astype(np.int32),
-                "ground": lab.ground.astype(bool),
+                "dufo": expand(lab.dufo.astype(np.uint8), valid, 0),
+                "cluster": expand(lab.cluster.astype(np.int32), valid, 0),
+                "cluster_raw": expand(lab.cluster_raw.astype(np.int32), valid, 0),
+                "ground": expand(lab.ground.astype(bool), valid, False),
                 "icp_fitness": np.float64(lab.icp_fitness),
                 "icp_rmse": np.float64(lab.icp_rmse),
                 "ego_source": np.bytes_(lab.ego_source),
             }
             if lab.ego_motion is not None:
                 data["ego_motion"] = np.asarray(lab.ego_motion, np.float64)
-            w.add_group(lab.timestamp_ns, data)
+            w.add_group(lab.timestamp_ns, with_validity(data, valid))
             for k, v in lab.seconds.items():
                 totals[k] = totals.get(k, 0.0) + v
             count += 1
@@ -106,6 +110,8 @@ class LabelsFile:
     timestamps: list[int]
 
     def frame(self, i: int, expected_points: int | None = None) -> FrameLabels:
+        """Frame ``i``'s labels, for the points a scene read with ``drop_invalid`` keeps
+        when the frame lost some (``expected_points`` is the scene frame's count)."""
         with h5py.File(self.path, "r") as f:
             g = f[str(self.timestamps[i])]
             where = frame_where(self.path, i % len(self.timestamps), self.timestamps[i])
@@ -115,24 +121,33 @@ class LabelsFile:
             dufo = checks.as_dtype(where, "dufo", g["dufo"], np.uint8)
             if dufo.ndim != 1:
                 raise InputError(where, f"'dufo' must have shape (N,), got {dufo.shape}")
-            n = len(dufo)
+            rows = len(dufo)
+            valid = valid_rows(where, g, rows)
+            n = rows if valid is None else int(valid.sum())
             if expected_points is not None and n != expected_points:
                 raise InputError(
                     where,
                     f"{n} labels but the scene frame has {expected_points} "
                     "points (labels of another scene?)",
                 )
-            cluster = checks.per_point(where, "cluster", g["cluster"], n, np.int32)
             opt = lambda k, d: g[k] if k in g else d  # noqa: E731
+            cluster = checks.per_point(where, "cluster", g["cluster"], rows, np.int32)
+            per_point = {
+                "dufo": dufo,
+                "cluster": cluster,
+                "ground": checks.per_point(
+                    where, "ground", opt("ground", np.zeros(rows, bool)), rows, bool
+                ),
+                "cluster_raw": checks.per_point(
+                    where, "cluster_raw", opt("cluster_raw", cluster), rows, np.int32
+                ),
+            }
+            if valid is not None:  # the rows of the points the scene frame kept
+                per_point = {k: v[valid] for k, v in per_point.items()}
             em = opt("ego_motion", None)
             return FrameLabels(
                 timestamp_ns=self.timestamps[i],
-                ground=checks.per_point(where, "ground", opt("ground", np.zeros(n, bool)), n, bool),
-                dufo=dufo,
-                cluster_raw=checks.per_point(
-                    where, "cluster_raw", opt("cluster_raw", cluster), n, np.int32
-                ),
-                cluster=cluster,
+                **per_point,
                 ego_motion=None if em is None else checks.matrix4(where, "ego_motion", em),
                 ego_source=checks.text(opt("ego_source", b"")),
                 icp_fitness=checks.scalar(where, "icp_fitness", opt("icp_fitness", np.nan)),

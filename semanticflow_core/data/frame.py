@@ -15,14 +15,12 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import inv_se3, transform_points
+from .validity import MAX_COORD_M
 
 #: A point is dynamic when its residual flow is at least this speed (0.05 m per 0.1 s).
 DYNAMIC_SPEED_MPS = 0.5
 
 _PER_POINT = ("ground_mask", "intensity", "flow", "flow_valid", "category", "instance_id")
-#: Coordinates beyond this (m) are not a LiDAR's: a corrupt file, and squared they
-#: overflow float32 in the distance computations downstream.
-MAX_COORD_M = 1e5
 
 
 @dataclass(frozen=True)
@@ -67,23 +65,42 @@ class Frame:
         """(3,) float64 lidar origin in the ego frame."""
         return np.zeros(3) if self.sensor_pose is None else self.sensor_pose[:3, 3].copy()
 
-    def validate(self, source: str) -> Frame:
-        """Check dtypes, shapes and finiteness; raise :class:`InputError` naming ``source``."""
+    def validate(self, source: str, hint: str = "") -> Frame:
+        """Check dtypes, shapes and finiteness; raise :class:`InputError` naming ``source``
+        (``hint`` follows the message about invalid points)."""
+        self._check_points(source)
         p = self.points
-        if p.ndim != 2 or p.shape[1] != 3:
-            raise InputError(source, f"points must have shape (N, 3), got {p.shape}")
         if p.shape[0] == 0:
             raise InputError(source, "empty frame (0 points)")
         bad = ~np.isfinite(p).all(axis=1)
         if bad.any():
-            raise InputError(source, f"{int(bad.sum())} points have NaN or Inf coordinates")
+            raise InputError(source, f"{int(bad.sum())} points have NaN or Inf coordinates{hint}")
         far = np.abs(p).max(axis=1) > MAX_COORD_M
         if far.any():
+            count = int(far.sum())
             raise InputError(
-                source,
-                f"{int(far.sum())} points lie beyond {MAX_COORD_M:g} m (corrupt coordinates?)",
+                source, f"{count} points lie beyond {MAX_COORD_M:g} m (corrupt coordinates?){hint}"
             )
-        n = p.shape[0]
+        self.check_rows(source)
+        if self.flow is not None:
+            if not np.isfinite(self.flow[self.valid_flow_mask()]).all():
+                raise InputError(source, "flow has NaN or Inf values at valid points")
+        for name in ("pose", "sensor_pose"):
+            T = getattr(self, name)
+            if T is not None and (T.shape != (4, 4) or not np.isfinite(T).all()):
+                raise InputError(source, f"{name} must be a finite (4, 4) matrix")
+        return self
+
+    def _check_points(self, source: str) -> None:
+        p = self.points
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise InputError(source, f"points must have shape (N, 3), got {p.shape}")
+
+    def check_rows(self, source: str) -> Frame:
+        """Check that ``points`` is (N, 3) and every per-point field has N rows (what
+        :meth:`select` needs; :meth:`validate` checks the values too)."""
+        self._check_points(source)
+        n = self.points.shape[0]
         for name in _PER_POINT:
             a = getattr(self, name)
             if a is None:
@@ -93,15 +110,8 @@ class Frame:
                 raise InputError(source, f"'{name}' must have shape {want}, got {a.shape}")
             if a.shape[0] != n:
                 raise InputError(source, f"'{name}' has {a.shape[0]} rows but there are {n} points")
-        if self.flow is not None:
-            if self.flow.shape != (n, 3):
-                raise InputError(source, f"flow must have shape ({n}, 3), got {self.flow.shape}")
-            if not np.isfinite(self.flow[self.valid_flow_mask()]).all():
-                raise InputError(source, "flow has NaN or Inf values at valid points")
-        for name in ("pose", "sensor_pose"):
-            T = getattr(self, name)
-            if T is not None and (T.shape != (4, 4) or not np.isfinite(T).all()):
-                raise InputError(source, f"{name} must be a finite (4, 4) matrix")
+        if self.flow is not None and self.flow.shape != (n, 3):
+            raise InputError(source, f"flow must have shape ({n}, 3), got {self.flow.shape}")
         return self
 
     def valid_flow_mask(self) -> np.ndarray:

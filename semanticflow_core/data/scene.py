@@ -8,7 +8,9 @@ ego<-lidar). Other extra keys are ignored. ``flow`` and ``ego_motion`` of group 
 describe t -> t+1, so the last frame carries neither.
 
 Reading is lazy: :class:`Scene` lists the groups on open and reads a frame's datasets
-only when that frame is asked for.
+only when that frame is asked for. Opened with ``drop_invalid``, a scene hands out only
+each frame's valid points (:mod:`.validity`); without it, one invalid point refuses the
+frame.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from ..atomic import atomic_path
 from ..errors import InputError
-from . import checks
+from . import checks, validity
 from .frame import Frame, FramePair
 
 # file key -> (Frame field, dtype)
@@ -45,11 +47,14 @@ class Scene:
     """A scene file opened for lazy reading. Use as a context manager or call ``close``.
 
     The HDF5 handle is opened on first use in each process, so a Scene can be handed to
-    DataLoader workers.
+    DataLoader workers. With ``drop_invalid``, frames hold only their valid points
+    (:meth:`point_valid` says which rows of the file those are).
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, drop_invalid: bool = False):
         self.path = Path(path)
+        self.drop_invalid = drop_invalid
+        self._valid: dict[int, np.ndarray | None] = {}
         if not self.path.exists():
             raise InputError(self.path, "no such file")
         if not self.path.is_file():
@@ -99,6 +104,7 @@ class Scene:
         state = self.__dict__.copy()
         state["_file"] = None
         state["_pid"] = None
+        state["_valid"] = {}
         return state
 
     # -- frames --------------------------------------------------------------------------
@@ -109,13 +115,47 @@ class Scene:
     def num_pairs(self) -> int:
         return max(len(self) - 1, 0)
 
-    def num_points(self, i: int) -> int:
-        """Point count of frame ``i`` from the dataset's shape, without reading it."""
+    def file_points(self, i: int) -> int:
+        """Row count of frame ``i``'s points in the file, from the dataset's shape, without
+        reading it (what per-point output files hold)."""
         lidar = self._lidar_group(i)["lidar"]
         if not isinstance(lidar, h5py.Dataset) or len(lidar.shape or ()) != 2:
             shape = getattr(lidar, "shape", None)
             raise InputError(self._where(i), f"points must have shape (N, 3), got {shape}")
         return int(lidar.shape[0])
+
+    def num_points(self, i: int) -> int:
+        """Point count of frame ``i`` as :meth:`frame` returns it: the file's rows, less
+        the invalid points when they are dropped (then the points are read once)."""
+        valid = self.point_valid(i)
+        return self.file_points(i) if valid is None else int(valid.sum())
+
+    def point_valid(self, i: int) -> np.ndarray | None:
+        """(N,) bool over the file's points of frame ``i``: the ones :meth:`frame` keeps.
+        None when every point is kept (always, without ``drop_invalid``)."""
+        if not self.drop_invalid:
+            return None
+        i %= len(self)
+        if i not in self._valid:
+            where = self._where(i)
+            pts = checks.as_dtype(where, "lidar", self._lidar_group(i)["lidar"], np.float32)
+            self._keep(i, where, Frame(pts, 0).check_rows(where).points)
+        return self._valid[i]
+
+    def _keep(self, i: int, where: str, points: np.ndarray) -> None:
+        valid = validity.valid_points(points)
+        if len(valid) and not valid.any():
+            raise InputError(where, "every point is invalid (NaN, Inf or corrupt)")
+        self._valid[i] = None if valid.all() else valid
+
+    def dropped(self) -> dict[int, tuple[int, int]]:
+        """Frame index -> (timestamp, invalid points dropped), for frames that lost any."""
+        out = {}
+        for i, ts in enumerate(self.timestamps):
+            valid = self.point_valid(i)
+            if valid is not None:
+                out[i] = (ts, int((~valid).sum()))
+        return out
 
     def has_key(self, i: int, key: str) -> bool:
         return key in self._group(i)
@@ -147,6 +187,14 @@ class Scene:
             if key in g:
                 values[field] = checks.as_dtype(where, key, g[key], dtype)
         frame = Frame(timestamp_ns=self.timestamps[i], **values)
+        if not self.drop_invalid:
+            return frame.validate(where, hint=" (--drop-invalid drops them)")
+        frame.check_rows(where)
+        i %= len(self)
+        if i not in self._valid:
+            self._keep(i, where, frame.points)
+        if self._valid[i] is not None:
+            frame = frame.select(self._valid[i])
         return frame.validate(where)
 
     def ego_motion(self, i: int) -> np.ndarray | None:
@@ -230,9 +278,22 @@ def distinct_names(paths: list[Path]) -> list[str]:
     return names
 
 
-def open_scene(path: str | Path) -> Scene:
-    """Open a scene file for lazy reading (raises :class:`InputError` on a bad file)."""
-    return Scene(path)
+def open_scene(path: str | Path, drop_invalid: bool = False) -> Scene:
+    """Open a scene file for lazy reading (raises :class:`InputError` on a bad file).
+    With ``drop_invalid``, its frames lose their invalid points, and one warning line says
+    how many each frame lost (every frame's points are read once for it)."""
+    scene = Scene(path, drop_invalid)
+    if drop_invalid:
+        try:
+            counts = scene.dropped()
+        except BaseException:
+            scene.close()
+            raise
+        if counts:
+            import warnings
+
+            warnings.warn(validity.drop_message(counts, scene.path), stacklevel=2)
+    return scene
 
 
 class SceneWriter:

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..data import checks
 from ..data.scene import Scene, frame_name
+from ..data.validity import valid_rows
 from ..errors import InputError
 from .flow import (
     REGION_PRESETS,
@@ -142,20 +143,28 @@ def read_prediction(
             raise InputError(path, f"{name} lacks '{k}'")
     flow = checks.as_dtype(where, "flow", g["flow"], np.float32)
     label = checks.as_dtype(where, seg, g[seg], np.int64)
-    if flow.shape != (n, 3) or label.shape != (n,):
+    # A frame that lost invalid points (--drop-invalid) holds a row per file point and
+    # marks the rows of the n points the scene frame kept.
+    valid = valid_rows(where, g, len(label)) if label.ndim == 1 else None
+    rows = n if valid is None else len(label)
+    kept = rows if valid is None else int(valid.sum())
+    if flow.shape != (rows, 3) or label.shape != (rows,) or kept != n:
+        count = kept if valid is not None else len(flow) if flow.ndim else 0
         raise InputError(
             path,
-            f"{name}: prediction for {len(flow) if flow.ndim else 0} points, the scene "
+            f"{name}: prediction for {count} points, the scene "
             f"frame has {n} (predictions of another scene?)",
         )
     if not np.isfinite(flow).all():
         raise InputError(path, f"{name}: {int((~np.isfinite(flow)).any(axis=1).sum())} "
                          "predicted flows are NaN or Inf")  # fmt: skip
-    score = checks.as_dtype(where, conf, g[conf], np.float64) if conf in g else np.ones(n)
-    if score.shape != (n,):
-        raise InputError(path, f"{name}: {conf} has shape {score.shape}, not ({n},)")
+    score = checks.as_dtype(where, conf, g[conf], np.float64) if conf in g else np.ones(rows)
+    if score.shape != (rows,):
+        raise InputError(path, f"{name}: {conf} has shape {score.shape}, not ({rows},)")
     if not np.isfinite(score).all():
         raise InputError(path, f"{name}: {conf} has NaN or Inf values")
+    if valid is not None:
+        flow, label, score = flow[valid], label[valid], score[valid]
     return flow, label, score
 
 
@@ -173,11 +182,11 @@ def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
             g = f.get(str(ts))
             if not isinstance(g, h5py.Group) or "flow" not in g or "label" not in g:
                 raise InputError(path, f"no prediction (flow and label) for {frame_name(i, ts)}")
-            if g["label"].shape != (scene.num_points(i),):
+            if g["label"].shape != (scene.file_points(i),):  # one row per point of the file
                 raise InputError(
                     path,
                     f"{frame_name(i, ts)}: prediction for {g['label'].shape[0]} points, the scene "
-                    f"frame has {scene.num_points(i)} (predictions of another scene?)",
+                    f"frame has {scene.file_points(i)} (predictions of another scene?)",
                 )
     except BaseException:
         f.close()

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..data import checks
 from ..data.frame import FramePair
+from ..data.validity import valid_rows
 from ..errors import InputError
 from ..eval.evaluate import read_prediction
 from ..model.infer import Prediction
@@ -25,14 +26,22 @@ def file_prediction(f: h5py.File, pair: FramePair, path: Path, index: int) -> Pr
     flow, segments, segment_score = read_prediction(f, ts, n, path, index)
     g = f[str(ts)]
     where = f"{path} [frame {index}]"
+    # label and label_score beside the instances: the same rows (valid_rows: a frame that
+    # lost invalid points holds a row per point of the file)
     label = checks.as_dtype(where, "label", g["label"], np.int32)
+    rows = len(label) if label.ndim == 1 else -1
     score = (
         checks.as_dtype(where, "label_score", g["label_score"], np.float32)
         if "label_score" in g
-        else np.ones(n, np.float32)
+        else np.ones(max(rows, 0), np.float32)
     )
-    if score.shape != (n,):
-        raise InputError(path, f"frame {index}: label_score has shape {score.shape}, not ({n},)")
+    valid = valid_rows(where, g, rows) if rows >= 0 else None
+    want = n if valid is None else rows
+    for key, a in (("label", label), ("label_score", score)):
+        if a.shape != (want,):
+            raise InputError(path, f"frame {index}: {key} has shape {a.shape}, not ({want},)")
+    if valid is not None:
+        label, score = label[valid], score[valid]
     ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else pair.ego_motion
     return Prediction(
         flow=flow.astype(np.float32),

@@ -11,6 +11,10 @@ them takes it from the coarse stage (Algorithm 2: ICP between the static backgro
 and t+1, seeded by chained ICP), read from an up-to-date label sidecar or computed once
 for the scene (:func:`coarse_ego_motions`), never from ICP over every point, which moving
 objects pull off.
+
+A scene read with ``drop_invalid`` still gets a row per point of its file: the dropped
+points get label 0, no instance, and the ego flow of the sensor origin (their
+coordinates are not numbers), and ``point_valid`` marks them (:mod:`..data.validity`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from ..coarse.labels_file import default_labels_path, open_labels, up_to_date
 from ..coarse.pipeline import label_scene
 from ..data.frame import FramePair
 from ..data.scene import Scene, SceneWriter
+from ..data.validity import expand, with_validity
 from ..errors import InputError
 from ..geometry import transform_points
 from ..trace import Trace
@@ -175,16 +180,18 @@ def infer_scene(
             em = None if egos is None else egos[i]
             p = predict_pair(model, pair, crop_m, remove_ground, device=device, ego_motion=em)
             flow = p.flow if refine is None else refined_flow(pair, p, refine)
+            valid = scene.point_valid(i)
+            origin_flow = p.ego_motion[:3, 3].astype(np.float32)  # transform(T, 0) - 0
+            data = {
+                "flow": expand(flow, valid, origin_flow),
+                "label": expand(p.label, valid, 0),
+                "label_score": expand(p.score, valid, 1.0),  # as unseen points
+                "instance": expand(p.instance, valid, 0),
+                "instance_score": expand(p.instance_score, valid, 0.0),
+            }
             w.add_group(
                 pair.frame0.timestamp_ns,
-                {
-                    "flow": flow,
-                    "label": p.label,
-                    "label_score": p.score,
-                    "instance": p.instance,
-                    "instance_score": p.instance_score,
-                    "ego_motion": p.ego_motion,
-                },
+                with_validity({**data, "ego_motion": p.ego_motion}, valid),
             )
             if progress:
                 progress(i + 1, scene.num_pairs)

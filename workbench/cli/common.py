@@ -48,6 +48,16 @@ class Bar:
             self.bar.close()
 
 
+def add_drop_invalid(p) -> None:
+    """``--drop-invalid``: read scenes without their NaN, Inf and corrupt points."""
+    p.add_argument(
+        "--drop-invalid",
+        action="store_true",
+        help="drop NaN, Inf and corrupt points (one warning line counts them per frame); "
+        "per-point outputs keep a row per point, the dropped ones marked in 'point_valid'",
+    )
+
+
 def add_coarse_flags(p, presets: bool = True) -> None:
     """``--config`` (a CoarseConfig as JSON) and, with ``presets``, ``--preset``."""
     p.add_argument("--config", type=Path, help="a CoarseConfig as JSON")

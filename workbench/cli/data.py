@@ -9,7 +9,7 @@ from pathlib import Path
 from semanticflow_core.config import field_help
 from semanticflow_core.errors import InputError
 
-from .common import Bar
+from .common import Bar, add_drop_invalid
 
 
 def register(sub) -> None:
@@ -61,6 +61,7 @@ def register(sub) -> None:
         action="store_true",
         help="do not read frames (no validation, no ground-truth statistics)",
     )
+    add_drop_invalid(i)
     i.set_defaults(func=info)
 
     pl = sub.add_parser("plot", help="write a top-down picture of one frame and its flow")
@@ -79,6 +80,7 @@ def register(sub) -> None:
         help="with --pred: draw the true moving objects, the mask argmax and the predicted "
         "instances instead of the flow error",
     )
+    add_drop_invalid(pl)
     pl.set_defaults(func=plot, outputs=("out",))
 
 
@@ -178,7 +180,7 @@ def info(args: argparse.Namespace) -> int:
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.summary import summarize
 
-    with open_scene(args.scene) as scene:
+    with open_scene(args.scene, args.drop_invalid) as scene:
         print(format_summary(summarize(scene, read_frames=not args.metadata_only)))
     return 0
 
@@ -188,7 +190,7 @@ def plot(args: argparse.Namespace) -> int:
 
     from ..plots import error_png, instances_png, topdown_png
 
-    with open_scene(args.scene) as scene:
+    with open_scene(args.scene, args.drop_invalid) as scene:
         if args.instances and args.pred is None:
             raise InputError("--instances", "needs --pred PRED.h5")
         if args.pred is not None:

@@ -10,6 +10,8 @@ from pathlib import Path
 from semanticflow_core.atomic import atomic_path
 from semanticflow_core.errors import InputError
 
+from .common import add_drop_invalid
+
 
 def register(sub) -> None:
     from semanticflow_core.bench.methods import FLOW_METHODS, SEG_METHODS
@@ -31,6 +33,7 @@ def register(sub) -> None:
         help="ignore ground-truth objects with fewer points (default %(default)s)",
     )
     p.add_argument("--json", type=Path, help="also write the metrics as JSON here")
+    add_drop_invalid(p)
     p.set_defaults(func=run, outputs=("json",))
 
     e = sub.add_parser("export", help="write predictions in a benchmark's submission layout")
@@ -117,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.eval.evaluate import evaluate
     from semanticflow_core.eval.flow import REGION_PRESETS
 
-    with open_scene(args.gt) as scene:
+    with open_scene(args.gt, args.drop_invalid) as scene:
         rep = evaluate(args.pred, scene, REGION_PRESETS[args.region], args.min_gt_points)
     summary = rep.summary()
     print(format_summary(summary))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
-from .common import Bar, add_coarse_flags, coarse_config
+from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config
 
 
 def register(sub) -> None:
@@ -32,6 +32,7 @@ def register(sub) -> None:
     p.add_argument("--json", type=Path, help="write the report as JSON here")
     p.add_argument("--jobs", type=int, default=1, help="label this many scenes in parallel")
     p.add_argument("--force", action="store_true", help="relabel even when up to date")
+    add_drop_invalid(p)
     p.set_defaults(func=run, outputs=("json",))
 
 
@@ -46,15 +47,15 @@ def _out_path(scene: Path, out: Path | None, many: bool) -> Path:
 
 
 def label_one(
-    scene_path: Path, out: Path, cfg, force: bool, show_progress: bool
+    scene_path: Path, out: Path, cfg, force: bool, show_progress: bool, drop_invalid: bool = False
 ) -> tuple[str, Path, dict]:
     """Label one scene (in this process) with ``cfg`` (a CoarseConfig). Returns (status,
     path, seconds per stage)."""
     from semanticflow_core.coarse.labels_file import up_to_date, write_labels
     from semanticflow_core.coarse.pipeline import label_scene
-    from semanticflow_core.data import open_scene
+    from semanticflow_core.data import Scene
 
-    with open_scene(scene_path) as scene:
+    with Scene(scene_path, drop_invalid) as scene:  # run() warned of dropped points
         if not force and up_to_date(out, scene, cfg):
             return "up to date", out, {}
         passes = ("pass 1/2", "pass 2/2")
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.atomic import atomic_path
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.coarse.report import quality_report
-    from semanticflow_core.data import open_scene
+    from semanticflow_core.data import Scene, open_scene
 
     cfg = coarse_config(args.config, args.preset)
     if args.jobs < 1:
@@ -84,16 +85,20 @@ def run(args: argparse.Namespace) -> int:
     for s in args.scenes:  # fail before any work on a bad argument
         if not s.is_file():
             raise InputError(s, "no such file")
-        open_scene(s).close()  # a sidecar caught by a glob, or no scene at all
+        # a sidecar caught by a glob, or no scene at all; the dropped points' warning
+        open_scene(s, args.drop_invalid).close()
     jobs = [(s, _out_path(s, args.out, many)) for s in args.scenes]
     results = []
     if args.jobs == 1 or not many:
         for s, o in jobs:
-            results.append(label_one(s, o, cfg, args.force, show_progress=True))
+            results.append(label_one(s, o, cfg, args.force, True, args.drop_invalid))
     else:
         ctx = multiprocessing.get_context("spawn")  # open3d and torch dislike fork
         with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-            futures = [pool.submit(label_one, s, o, cfg, args.force, False) for s, o in jobs]
+            futures = [
+                pool.submit(label_one, s, o, cfg, args.force, False, args.drop_invalid)
+                for s, o in jobs
+            ]
             # The bar is closed (and its line cleared) before an error reaches the user.
             with tqdm(total=len(futures), desc="scenes", leave=False) as bar:
                 for fut in as_completed(futures):
@@ -105,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if args.report or args.json:
         reports = {}
         for s, o in jobs:
-            with open_scene(s) as scene:
+            with Scene(s, args.drop_invalid) as scene:
                 rep = quality_report(scene, open_labels(o, scene))
             if rep is None:
                 print(f"\n{s.name}: no ground truth, nothing to score")

@@ -11,7 +11,7 @@ from pathlib import Path
 from semanticflow_core.config import field_choices, field_help
 
 from ..rerun_log.config import LAYER_GROUPS, LogConfig, parse_layers
-from .common import Bar, add_coarse_flags, coarse_config, rerun_exe
+from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config, rerun_exe
 
 
 def register(sub) -> None:
@@ -48,6 +48,7 @@ def register(sub) -> None:
     p.add_argument("--no-losses", action="store_true", help="skip the loss heatmaps")
     p.add_argument("--device", default="cpu")
     add_args(p)
+    add_drop_invalid(p)
     p.set_defaults(func=run)
 
 
@@ -84,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         context=args.context,
         cfg=log_config(args),
         device=args.device,
+        drop_invalid=args.drop_invalid,
     )
     where = f"wrote {sink.save}" if sink.save else "logged"
     print(f"semanticflow: {where}: {count} frames of {args.scene.name}")
@@ -107,6 +109,7 @@ def log_scene(
     pred: Path | None = None,
     compare: Path | None = None,
     compare_pred: Path | None = None,
+    drop_invalid: bool = False,
 ) -> int:
     """Log ``frames`` (``A:B``, default all) of a scene into ``sink`` (a
     :class:`~workbench.rerun_log.setup.Sink`); the number of frames logged. Model A is
@@ -129,7 +132,7 @@ def log_scene(
     cfg = cfg or LogConfig()
     coarse = coarse or CoarseConfig()
     _check_models(checkpoint, pred, compare, compare_pred)
-    with open_scene(scene_path) as scene, ExitStack() as files:
+    with open_scene(scene_path, drop_invalid) as scene, ExitStack() as files:
         # Everything that can be wrong with the inputs is found before a file is opened.
         selected = parse_frames(frames, len(scene))
         wanted = [i for i in selected if i + 1 < len(scene)]

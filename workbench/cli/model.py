@@ -8,7 +8,7 @@ from pathlib import Path
 from semanticflow_core.config import field_choices
 from semanticflow_core.errors import InputError
 
-from .common import Bar
+from .common import Bar, add_drop_invalid
 
 #: Validation interval when ``--val`` is given and the config sets none.
 VAL_EVERY = 250
@@ -78,6 +78,7 @@ def register(sub) -> None:
         choices=("rigid",),
         help="rigid: replace each moving instance's flow by an ICP fit seeded by it",
     )
+    add_drop_invalid(i)
     i.set_defaults(func=infer, outputs=("out",))
 
     e = sub.add_parser(
@@ -216,7 +217,7 @@ def infer(args: argparse.Namespace) -> int:
     from semanticflow_core.train.checkpoint import load_model
 
     model, cfg, state = load_model(args.checkpoint, args.device, preset=args.preset)
-    with open_scene(args.scene) as scene:
+    with open_scene(args.scene, args.drop_invalid) as scene:
         if scene.num_pairs == 0:
             raise InputError(args.scene, "the scene has only one frame; a pair needs two")
         bar = Bar("infer")

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 from semanticflow_core.errors import InputError
 
-from .common import Bar
+from .common import Bar, add_drop_invalid
 
 if TYPE_CHECKING:
     from semanticflow_core.coarse.labels_file import LabelsFile
@@ -50,6 +50,7 @@ def register(sub) -> None:
         "--top", type=int, default=20, help="entries and frames to print (default %(default)s)"
     )
     p.add_argument("--json", type=Path, help="write the whole report as JSON here")
+    add_drop_invalid(p)
     p.set_defaults(func=run, outputs=("json",))
 
 
@@ -78,19 +79,26 @@ def pred_checkpoint(pred: Path | str | None) -> str | None:
     return None if ck is None else str(ck.decode() if isinstance(ck, bytes) else ck)
 
 
-def _inputs(labels: Path | str | None, checkpoint: str | None) -> list[str]:
-    """The flags both viewers take for the labels file and the model."""
+def _inputs(
+    labels: Path | str | None, checkpoint: str | None, flags: tuple[str, ...] = ()
+) -> list[str]:
+    """The flags both viewers take for the labels file and the model, and ``flags`` (the
+    review's own reading flags, ``--drop-invalid``)."""
     lab = ["--labels", str(labels)] if labels is not None else []
-    return lab + (["--checkpoint", checkpoint] if checkpoint else [])
+    return lab + (["--checkpoint", checkpoint] if checkpoint else []) + list(flags)
 
 
 def log_args(
-    scene: Path | str, frame: int, labels: Path | str | None, checkpoint: str | None = None
+    scene: Path | str,
+    frame: int,
+    labels: Path | str | None,
+    checkpoint: str | None = None,
+    flags: tuple[str, ...] = (),
 ) -> list[str]:
     """``semanticflow log``'s arguments for one frame (after the program name): every
     layer, the loss heatmaps and ICP residuals included (one frame is small)."""
     return ["log", str(scene), "--frames", f"{frame}:{frame + 1}", "--layers", "all",
-            *_inputs(labels, checkpoint)]  # fmt: skip
+            *_inputs(labels, checkpoint, flags)]  # fmt: skip
 
 
 def open_commands(
@@ -100,13 +108,14 @@ def open_commands(
     checkpoint: str | None = None,
     tag: str = "",
     port: int | None = None,
+    flags: tuple[str, ...] = (),
 ) -> dict[str, str]:
     """The commands that open ``frame``: its Rerun recording (``review_frame_<frame><tag>``)
     and the Viser viewer (on ``port``); with ``checkpoint`` (an entry about predictions)
     both run that model, so they show it."""
-    log = ["semanticflow", *log_args(scene, frame, labels, checkpoint)]
+    log = ["semanticflow", *log_args(scene, frame, labels, checkpoint, flags)]
     view = ["semanticflow", "view", str(scene), "--frame", str(frame)]
-    view += _inputs(labels, checkpoint) + ([] if port is None else ["--port", str(port)])
+    view += _inputs(labels, checkpoint, flags) + ([] if port is None else ["--port", str(port)])
     return {
         "rerun": shlex.join([*log, "--save", f"review_frame_{frame}{tag}.rrd"]),
         "viser": shlex.join(view),
@@ -121,17 +130,18 @@ def ab_commands(
     pred_b: Path | str,
     ck_a: str | None = None,
     ck_b: str | None = None,
+    flags: tuple[str, ...] = (),
 ) -> dict[str, str]:
     """The commands that open ``frame`` with both models: one A/B recording of the two
     predictions files reviewed (``log --pred A --compare-pred B``: B beside A and the
     delta), and the Viser viewer with both checkpoints when the files record them."""
-    log = ["semanticflow", *log_args(scene, frame, labels), "--pred", str(pred_a),
+    log = ["semanticflow", *log_args(scene, frame, labels, None, flags), "--pred", str(pred_a),
            "--compare-pred", str(pred_b)]  # fmt: skip
     rrd = f"review_frame_{frame}_AB.rrd"
     out = {"rerun": f"{shlex.join([*log, '--save', rrd])} && {shlex.join(['rerun', rrd])}"}
     if ck_a and ck_b:
         view = ["semanticflow", "view", str(scene), "--frame", str(frame),
-                *_inputs(labels, ck_a), "--compare", ck_b]  # fmt: skip
+                *_inputs(labels, ck_a, flags), "--compare", ck_b]  # fmt: skip
         out["viser"] = shlex.join(view)
     return out
 
@@ -153,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     if args.improved and args.compare is None:
         raise InputError("--improved", "needs --compare B.h5")
     cfg = ReviewConfig.load(args.config) if args.config else ReviewConfig()
-    with open_scene(args.scene) as scene:
+    with open_scene(args.scene, args.drop_invalid) as scene:
         labels = resolve_labels(args.scene, args.labels, scene)
         frames = parse_frames(args.frames, len(scene))
         bar = Bar(f"review {args.scene.name}")
@@ -167,35 +177,42 @@ def run(args: argparse.Namespace) -> int:
     labels_path = labels.path if labels is not None else None
     ck = pred_checkpoint(args.pred)
     ck_b = pred_checkpoint(args.compare)
-    print(format_report(rep, args.top, labels_path, ck, ck_b))
+    flags = ("--drop-invalid",) if args.drop_invalid else ()  # the commands read it so too
+    print(format_report(rep, args.top, labels_path, ck, ck_b, flags))
     if args.json:
         with atomic_path(args.json) as tmp:
-            doc = report_json(rep, labels_path, ck, ck_b)
+            doc = report_json(rep, labels_path, ck, ck_b, flags)
             tmp.write_text(json.dumps(doc, indent=2) + "\n")
         print(f"\nreport: {args.json}")
     return 0
 
 
-def _commands(rep: ReviewReport, frame: int, labels, checkpoint, ck_b, e=None) -> dict[str, str]:
+def _commands(
+    rep: ReviewReport, frame: int, labels, checkpoint, ck_b, e=None, flags=()
+) -> dict[str, str]:
     """What opens ``frame`` (for entry ``e``): both models in an A/B review, else the one
     behind the predictions where they are reviewed."""
     if rep.compare is not None:
-        return ab_commands(rep.scene, frame, labels, rep.pred, rep.compare, checkpoint, ck_b)
+        return ab_commands(rep.scene, frame, labels, rep.pred, rep.compare, checkpoint, ck_b, flags)
     ck = checkpoint if e is None else entry_checkpoint(e, checkpoint)
-    return open_commands(rep.scene, frame, labels, ck)
+    return open_commands(rep.scene, frame, labels, ck, flags=flags)
 
 
 def report_json(
-    rep: ReviewReport, labels: Path | None, checkpoint: str | None = None, ck_b: str | None = None
+    rep: ReviewReport,
+    labels: Path | None,
+    checkpoint: str | None = None,
+    ck_b: str | None = None,
+    flags: tuple[str, ...] = (),
 ) -> dict:
     """The core report's JSON, each entry and frame with the commands that open it
     (with ``checkpoint``, the model behind the predictions, where they are reviewed;
     ``ck_b``, model B's in an A/B review)."""
     out = rep.to_json()
     for row, e in zip(out["entries"], rep.entries, strict=True):
-        row["commands"] = _commands(rep, e.frame, labels, checkpoint, ck_b, e)
+        row["commands"] = _commands(rep, e.frame, labels, checkpoint, ck_b, e, flags)
     for row in out["frames"]:
-        row["commands"] = _commands(rep, row["frame"], labels, checkpoint, ck_b)
+        row["commands"] = _commands(rep, row["frame"], labels, checkpoint, ck_b, flags=flags)
     index = {id(e): i for i, e in enumerate(rep.entries)}
     out["objects"] = [  # the table's rows: an object's entries over frames, worst first
         {"frames": list(g.frames), "entries": [index[id(e)] for e in g.entries]}
@@ -229,6 +246,7 @@ def format_report(
     labels: Path | None,
     checkpoint: str | None = None,
     ck_b: str | None = None,
+    flags: tuple[str, ...] = (),
 ) -> str:
     with_gt = sum(f.ground_truth for f in rep.frames)
     preds = f"predictions: {rep.pred or 'none'}"
@@ -273,6 +291,6 @@ def format_report(
     lines += ["", "open a frame"]
     for f in shown:
         if f.entries:
-            c = _commands(rep, f.frame, labels, checkpoint, ck_b)
+            c = _commands(rep, f.frame, labels, checkpoint, ck_b, flags=flags)
             lines.append(f"- frame {f.frame}: `{c['rerun']}` or `{c['viser']}`")
     return "\n".join(lines)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
+from .common import add_drop_invalid
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -34,6 +36,7 @@ def register(sub) -> None:
     )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default %(default)s)")
     p.add_argument("--port", type=int, default=8080, help="port to listen on (default %(default)s)")
+    add_drop_invalid(p)
     p.set_defaults(func=run)
 
 
@@ -48,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     check_port(args.host, args.port)  # before the slow loading, so a taken port fails fast
     if args.context < 0:
         raise InputError("--context", f"must be >= 0, got {args.context}")
-    scene = open_scene(args.scene)
+    scene = open_scene(args.scene, args.drop_invalid)
     labels = model = compare = None
     if args.compare is not None and args.checkpoint is None:
         raise InputError("--compare", "needs model A: --checkpoint A.pt")
