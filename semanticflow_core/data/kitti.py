@@ -24,6 +24,7 @@ from ..errors import InputError
 from ..geometry import inv_se3, make_se3
 from .frame import Frame
 from .scene import SceneWriter
+from .validity import MAX_COORD_M, valid_points
 
 #: Height of KITTI's Velodyne above the ground (the dataset's setup sheet).
 LIDAR_HEIGHT_M = 1.73
@@ -80,6 +81,9 @@ def read_sweep(path: Path) -> tuple[np.ndarray, np.ndarray]:
     a = np.frombuffer(raw, np.float32).reshape(-1, 4)
     if not np.isfinite(a).all():
         raise InputError(path, f"{int((~np.isfinite(a).all(1)).sum())} points are not finite")
+    far = ~valid_points(a[:, :3])  # found here, the error names the sweep, not the output
+    if far.any():
+        raise InputError(path, f"{int(far.sum())} points lie beyond {MAX_COORD_M:g} m")
     return a[:, :3].copy(), a[:, 3].copy()
 
 

@@ -269,3 +269,17 @@ def test_a_kitti_tr_line_without_numbers_and_times_that_stand_still_are_one_erro
     with pytest.raises(InputError, match="the time of sweep 1 is not after the last"):
         convert_kitti(still, tmp_path / "still.h5")
     assert sorted(p.name for p in tmp_path.glob("*.h5")) == ["ok.h5"]
+
+
+def test_a_kitti_point_at_1e30_m_is_an_error_that_names_its_sweep(tmp_path):
+    # found by the property test: a finite but corrupt coordinate passed the sweep's own
+    # check, and the scene writer's refusal named the output file instead
+    eye = " ".join(map(str, np.eye(4)[:3].ravel())) + "\n"
+    far = np.ones((2, 4), np.float32)
+    far[1, 0] = 1e30
+    sweeps = [np.ones((2, 4), np.float32).tobytes(), far.tobytes()]
+    seq = _write_kitti(tmp_path / "far", (sweeps, "Tr", eye, eye * 2, "increasing", False))
+    with pytest.raises(InputError, match="1 points lie beyond 100000 m") as e:
+        convert_kitti(seq, tmp_path / "far.h5")
+    assert e.value.source == str(seq / "velodyne" / "000001.bin")
+    assert not (tmp_path / "far.h5").exists()
