@@ -43,10 +43,21 @@ def register(sub) -> None:
 
     c = sub.add_parser("convert", help="convert a dataset log into a scene file")
     csub = c.add_subparsers(dest="dataset", required=True, metavar="DATASET")
-    av2 = csub.add_parser("av2", help="an Argoverse 2 sensor-dataset log")
-    av2.add_argument("log_dir", type=Path, help="the log folder (with sensors/lidar/)")
-    av2.add_argument("out", type=Path, help="output scene file (.h5)")
-    av2.set_defaults(func=convert_av2, outputs=("out",))
+    av2 = csub.add_parser(
+        "av2", help="an Argoverse 2 sensor-dataset log, or a split folder of them"
+    )
+    av2.add_argument(
+        "log_dir",
+        type=Path,
+        help="the log folder (with sensors/lidar/), or a split folder (train/, val/) of logs",
+    )
+    av2.add_argument(
+        "out",
+        type=Path,
+        help="output scene file (.h5); for a split folder, an output folder (LOG_ID.h5 each)",
+    )
+    av2.add_argument("--jobs", type=int, default=1, help="convert this many logs in parallel")
+    av2.set_defaults(func=convert_av2)
     kitti = csub.add_parser("kitti", help="a KITTI odometry sequence (velodyne/*.bin, poses)")
     kitti.add_argument("seq_dir", type=Path, help="the sequence folder (with velodyne/)")
     kitti.add_argument("out", type=Path, help="output scene file (.h5)")
@@ -120,8 +131,15 @@ def simulate(args: argparse.Namespace) -> int:
 
 
 def convert_av2(args: argparse.Namespace) -> int:
+    from semanticflow_core.atomic import check_output_file
     from semanticflow_core.data.av2 import convert_av2 as run
 
+    if args.jobs < 1:
+        raise InputError("--jobs", f"must be at least 1, got {args.jobs}")
+    logs = _av2_split(args.log_dir)
+    if logs is not None:
+        return _convert_av2_split(logs, args.out, args.jobs)
+    check_output_file(args.out)
     bar = Bar("convert")
     try:
         n = run(args.log_dir, args.out, progress=bar)
@@ -129,6 +147,40 @@ def convert_av2(args: argparse.Namespace) -> int:
         bar.close()
     print(f"wrote {args.out} ({n} frames)")
     return 0
+
+
+def _av2_split(root: Path) -> list[Path] | None:
+    """The logs of a split folder (sub-folders with sensors/lidar/), or None where ``root``
+    is not one (a log itself, or not a folder: the single-log reader says what is wrong)."""
+    if not root.is_dir() or (root / "sensors").is_dir():
+        return None
+    logs = sorted(p for p in root.iterdir() if (p / "sensors" / "lidar").is_dir())
+    return logs or None
+
+
+def convert_av2_log(log: Path, out: Path) -> tuple[Path, int]:
+    """One log of a split (in a worker process): (output, frames written)."""
+    from semanticflow_core.data.av2 import convert_av2 as run
+
+    return out, run(log, out)
+
+
+def _convert_av2_split(logs: list[Path], out_dir: Path, jobs: int) -> int:
+    from .batch import report_failures, run_batch
+
+    if out_dir.suffix == ".h5" or out_dir.is_file():
+        raise InputError(out_dir, "with a folder of logs the output must be a folder")
+    todo = [(log, out_dir / f"{log.name}.h5") for log in logs]
+    # A scene under its final name is whole (written to a temporary name, then renamed).
+    work = [(log, out) for log, out in todo if not out.is_file()]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    batch = run_batch(convert_av2_log, work, jobs, "convert", "log")
+    for out, n in batch.done:
+        print(f"wrote {out} ({n} frames)")
+    skipped = len(todo) - len(work)
+    ok = len(batch.done)
+    print(f"{ok} of {len(logs)} logs converted now, {skipped} already done, into {out_dir}")
+    return report_failures(batch, len(work), "logs")
 
 
 def convert_kitti(args: argparse.Namespace) -> int:

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from semanticflow_core.errors import InputError
@@ -16,7 +14,9 @@ from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config
 
 def register(sub) -> None:
     p = sub.add_parser("label", help="coarse pseudo-labels (ψ, clusters, F_ego) into a sidecar")
-    p.add_argument("scenes", type=Path, nargs="+", help="scene files (.h5)")
+    p.add_argument(
+        "scenes", type=Path, nargs="+", help="scene files (.h5) or folders of them (a dataset)"
+    )
     add_coarse_flags(p)
     p.add_argument(
         "--out",
@@ -69,44 +69,38 @@ def label_one(
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from semanticflow_core.atomic import atomic_path
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.coarse.report import quality_report
     from semanticflow_core.data import Scene, open_scene
+    from semanticflow_core.data.scene import scene_files
+
+    from .batch import report_failures, run_batch
 
     cfg = coarse_config(args.config, args.preset)
     if args.jobs < 1:
         raise InputError("--jobs", f"must be at least 1, got {args.jobs}")
-    many = len(args.scenes) > 1
+    scenes = [s for root in args.scenes for s in scene_files(root)]  # a folder: its scenes
+    many = len(scenes) > 1
     if many and args.out is not None and args.out.suffix == ".h5":
         raise InputError(args.out, "with several scenes --out must be a folder")
-    for s in args.scenes:  # fail before any work on a bad argument
-        if not s.is_file():
-            raise InputError(s, "no such file")
+    for s in scenes:  # fail before any work on a bad argument
         # a sidecar caught by a glob, or no scene at all; the dropped points' warning
         open_scene(s, args.drop_invalid).close()
-    jobs = [(s, _out_path(s, args.out, many)) for s in args.scenes]
-    results = []
-    if args.jobs == 1 or not many:
-        for s, o in jobs:
-            results.append(label_one(s, o, cfg, args.force, True, args.drop_invalid))
-    else:
-        ctx = multiprocessing.get_context("spawn")  # open3d and torch dislike fork
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-            futures = [
-                pool.submit(label_one, s, o, cfg, args.force, False, args.drop_invalid)
-                for s, o in jobs
-            ]
-            # The bar is closed (and its line cleared) before an error reaches the user.
-            with tqdm(total=len(futures), desc="scenes", leave=False) as bar:
-                for fut in as_completed(futures):
-                    results.append(fut.result())
-                    bar.update(1)
+    jobs = [(s, _out_path(s, args.out, many)) for s in scenes]
+    if not many:  # one scene: its own bar, counting frames per pass; its error is the exit
+        s, o = jobs[0]
+        results = [label_one(s, o, cfg, args.force, True, args.drop_invalid)]
+    else:  # a dataset: one bar over the scenes, and a failed scene does not stop the rest
+        work = [(s, o, cfg, args.force, False, args.drop_invalid) for s, o in jobs]
+        batch = run_batch(label_one, work, args.jobs, "label", "scene")
+        results = batch.done
     for status, path, seconds in sorted(results, key=lambda r: str(r[1])):
         note = "nothing to do" if status == "up to date" else _fmt_seconds(seconds)
         print(f"{status}: {path} (config {cfg.digest()}) {note}")
+    failures = report_failures(batch, len(jobs), "scenes") if many else 0
+    finished = {path for _, path, _ in results}
+    jobs = [(s, o) for s, o in jobs if o in finished]
     if args.report or args.json:
         reports = {}
         for s, o in jobs:
@@ -124,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
                     json.dumps({"config": cfg.to_dict(), "scenes": reports}, indent=2) + "\n"
                 )
             print(f"report: {args.json}")
-    return 0
+    return failures
 
 
 def _fmt_seconds(seconds: dict) -> str:
