@@ -114,3 +114,66 @@ def test_convert_a_split_folder_into_a_file_is_one_line(tmp_path):
     res = run("convert", "av2", tmp_path / "val", tmp_path / "x.h5")
     assert res.returncode == 2 and "the output must be a folder" in res.stderr
     assert not (tmp_path / "x.h5").exists()
+
+
+# ---------------------------------------------------------------- --ray (a local Ray)
+def _datasets(path) -> dict:
+    with h5py.File(path) as f:
+        return {f"{k}/{d}": f[k][d][()] for k in f for d in f[k]}
+
+
+def _attrs(path) -> dict:
+    with h5py.File(path) as f:  # the stage timings are the only attribute a run changes
+        return {k: v for k, v in f.attrs.items() if k != "seconds_per_frame"}
+
+
+def test_label_on_ray_gives_the_serial_labels(sim_scene, tmp_path):
+    pytest.importorskip("ray")
+    serial, on_ray = tmp_path / "serial", tmp_path / "ray"
+    for d in (serial, on_ray):
+        d.mkdir()
+        for name in ("a.h5", "b.h5"):
+            shutil.copy(sim_scene, d / name)
+    assert run("label", serial).returncode == 0
+    res = run("label", on_ray, "--ray")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.count("labelled:") == 2
+    for name in ("a.labels.h5", "b.labels.h5"):
+        want, got = _datasets(serial / name), _datasets(on_ray / name)
+        assert want.keys() == got.keys() and _attrs(serial / name) == _attrs(on_ray / name)
+        for key, w in want.items():
+            if key.endswith(("ego_motion", "icp_rmse", "icp_fitness")):
+                # open3d's ICP sums in thread order: two serial runs differ by 1e-16 too
+                np.testing.assert_allclose(got[key], w, atol=1e-9, err_msg=key)
+            else:
+                assert np.array_equal(got[key], w), key  # ψ, clusters, ground: exactly
+
+
+def test_convert_on_ray_writes_the_serial_scenes_byte_for_byte(tmp_path):
+    pytest.importorskip("ray")
+    split = tmp_path / "val"
+    _av2_log(split / "log_a", [100, 200, 300])
+    _av2_log(split / "log_b", [100, 200])
+    assert run("convert", "av2", split, tmp_path / "serial").returncode == 0
+    res = run("convert", "av2", split, tmp_path / "ray", "--ray")
+    assert res.returncode == 0, res.stderr
+    for name in ("log_a.h5", "log_b.h5"):
+        assert _digest(tmp_path / "ray" / name) == _digest(tmp_path / "serial" / name)
+
+
+@pytest.mark.parametrize(
+    "address, words",
+    [
+        ("127.0.0.1:1", "cannot reach the Ray head at 127.0.0.1:1"),
+        ("nonsense", "is not a Ray head's host:port"),
+    ],  # fmt: skip
+)
+def test_an_unreachable_or_malformed_ray_address_is_one_line(sim_scene, tmp_path, address, words):
+    pytest.importorskip("ray")
+    for name in ("a.h5", "b.h5"):
+        shutil.copy(sim_scene, tmp_path / name)
+    res = run("label", tmp_path, "--ray", address)
+    assert res.returncode == 2
+    (line,) = _errors(res.stderr)
+    assert line.startswith("semanticflow: error: --ray: ") and words in line, line
+    assert not list(tmp_path.glob("*.labels.h5"))

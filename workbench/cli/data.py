@@ -9,6 +9,7 @@ from pathlib import Path
 from semanticflow_core.config import field_help
 from semanticflow_core.errors import InputError
 
+from .batch import add_ray_flag
 from .common import Bar, add_drop_invalid
 
 
@@ -57,6 +58,7 @@ def register(sub) -> None:
         help="output scene file (.h5); for a split folder, an output folder (LOG_ID.h5 each)",
     )
     av2.add_argument("--jobs", type=int, default=1, help="convert this many logs in parallel")
+    add_ray_flag(av2)
     av2.set_defaults(func=convert_av2)
     kitti = csub.add_parser("kitti", help="a KITTI odometry sequence (velodyne/*.bin, poses)")
     kitti.add_argument("seq_dir", type=Path, help="the sequence folder (with velodyne/)")
@@ -138,7 +140,9 @@ def convert_av2(args: argparse.Namespace) -> int:
         raise InputError("--jobs", f"must be at least 1, got {args.jobs}")
     logs = _av2_split(args.log_dir)
     if logs is not None:
-        return _convert_av2_split(logs, args.out, args.jobs)
+        return _convert_av2_split(logs, args.out, args.jobs, args.ray)
+    if args.ray is not None:
+        raise InputError("--ray", f"{args.log_dir} is one log; --ray takes a split folder of logs")
     check_output_file(args.out)
     bar = Bar("convert")
     try:
@@ -165,7 +169,7 @@ def convert_av2_log(log: Path, out: Path) -> tuple[Path, int]:
     return out, run(log, out)
 
 
-def _convert_av2_split(logs: list[Path], out_dir: Path, jobs: int) -> int:
+def _convert_av2_split(logs: list[Path], out_dir: Path, jobs: int, ray: str | None) -> int:
     from .batch import report_failures, run_batch
 
     if out_dir.suffix == ".h5" or out_dir.is_file():
@@ -174,7 +178,7 @@ def _convert_av2_split(logs: list[Path], out_dir: Path, jobs: int) -> int:
     # A scene under its final name is whole (written to a temporary name, then renamed).
     work = [(log, out) for log, out in todo if not out.is_file()]
     out_dir.mkdir(parents=True, exist_ok=True)
-    batch = run_batch(convert_av2_log, work, jobs, "convert", "log")
+    batch = run_batch(convert_av2_log, work, jobs, "convert", "log", ray)
     for out, n in batch.done:
         print(f"wrote {out} ({n} frames)")
     skipped = len(todo) - len(work)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
+from .batch import add_ray_flag
 from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config
 
 
@@ -31,6 +32,7 @@ def register(sub) -> None:
     )
     p.add_argument("--json", type=Path, help="write the report as JSON here")
     p.add_argument("--jobs", type=int, default=1, help="label this many scenes in parallel")
+    add_ray_flag(p)
     p.add_argument("--force", action="store_true", help="relabel even when up to date")
     add_drop_invalid(p)
     p.set_defaults(func=run, outputs=("json",))
@@ -88,17 +90,18 @@ def run(args: argparse.Namespace) -> int:
         # a sidecar caught by a glob, or no scene at all; the dropped points' warning
         open_scene(s, args.drop_invalid).close()
     jobs = [(s, _out_path(s, args.out, many)) for s in scenes]
-    if not many:  # one scene: its own bar, counting frames per pass; its error is the exit
+    if not many and args.ray is None:  # one scene: its own bar, frames per pass
         s, o = jobs[0]
         results = [label_one(s, o, cfg, args.force, True, args.drop_invalid)]
+        batch = None
     else:  # a dataset: one bar over the scenes, and a failed scene does not stop the rest
         work = [(s, o, cfg, args.force, False, args.drop_invalid) for s, o in jobs]
-        batch = run_batch(label_one, work, args.jobs, "label", "scene")
+        batch = run_batch(label_one, work, args.jobs, "label", "scene", args.ray)
         results = batch.done
     for status, path, seconds in sorted(results, key=lambda r: str(r[1])):
         note = "nothing to do" if status == "up to date" else _fmt_seconds(seconds)
         print(f"{status}: {path} (config {cfg.digest()}) {note}")
-    failures = report_failures(batch, len(jobs), "scenes") if many else 0
+    failures = 0 if batch is None else report_failures(batch, len(jobs), "scenes")
     finished = {path for _, path, _ in results}
     jobs = [(s, o) for s, o in jobs if o in finished]
     if args.report or args.json:
