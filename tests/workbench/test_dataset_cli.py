@@ -177,3 +177,29 @@ def test_an_unreachable_or_malformed_ray_address_is_one_line(sim_scene, tmp_path
     (line,) = _errors(res.stderr)
     assert line.startswith("semanticflow: error: --ray: ") and words in line, line
     assert not list(tmp_path.glob("*.labels.h5"))
+
+
+def die_on_bad(name: str) -> str:
+    """A job whose worker process dies (as one killed for memory would) on 'bad'."""
+    import os
+
+    if name == "bad":
+        os._exit(3)
+    return name
+
+
+@pytest.mark.parametrize("backend", ["processes", "ray"])
+def test_a_job_that_kills_its_worker_is_one_line(backend):
+    # by its package name, which the workers (started in the repository) can import
+    from tests.workbench.test_dataset_cli import die_on_bad
+    from workbench.cli.batch import LOCAL, report_failures, run_batch
+
+    if backend == "ray":
+        pytest.importorskip("ray")
+    jobs = [("good",), ("bad",)]
+    res = run_batch(die_on_bad, jobs, 2, "test", "job", LOCAL if backend == "ray" else None)
+    want = "its worker process died" if backend == "processes" else "its Ray worker failed"
+    assert f"bad: {want}" in " ".join(res.failed), res.failed
+    if backend == "ray":  # Ray's tasks are apart: the other one finishes
+        assert res.done == ["good"] and len(res.failed) == 1
+    assert report_failures(res, 2, "jobs") == 2

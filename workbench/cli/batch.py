@@ -134,9 +134,16 @@ def _run_ray(ray, fn, jobs, results: dict, failed: dict, bar) -> None:
                 results[k] = ray.get(ref)
             except RayTaskError as e:  # the task raised: a user error is its one line
                 cause = e.cause
-                if not isinstance(cause, InputError):
+                if isinstance(cause, InputError):
+                    failed[k] = str(cause)
+                elif "failed to import on the worker" in str(cause):
+                    raise InputError(
+                        "--ray",
+                        "a Ray worker cannot import semanticflow: install it on every "
+                        "node (docs/coarse.md)",
+                    ) from None
+                else:
                     raise cause from None
-                failed[k] = str(cause)
             except RayError as e:  # the worker died, or the node went away
                 failed[k] = f"{jobs[k][0]}: its Ray worker failed ({type(e).__name__})"
             bar.update(1)
