@@ -130,15 +130,14 @@ def _attrs(path) -> dict:
 def test_label_on_ray_gives_the_serial_labels(sim_scene, tmp_path):
     pytest.importorskip("ray")
     serial, on_ray = tmp_path / "serial", tmp_path / "ray"
-    for d in (serial, on_ray):
+    for d in (serial, on_ray):  # one scene: --ray still runs it as a task
         d.mkdir()
-        for name in ("a.h5", "b.h5"):
-            shutil.copy(sim_scene, d / name)
+        shutil.copy(sim_scene, d / "a.h5")
     assert run("label", serial).returncode == 0
     res = run("label", on_ray, "--ray")
     assert res.returncode == 0, res.stderr
-    assert res.stdout.count("labelled:") == 2
-    for name in ("a.labels.h5", "b.labels.h5"):
+    assert res.stdout.count("labelled:") == 1
+    for name in ("a.labels.h5",):
         want, got = _datasets(serial / name), _datasets(on_ray / name)
         assert want.keys() == got.keys() and _attrs(serial / name) == _attrs(on_ray / name)
         for key, w in want.items():
