@@ -72,7 +72,7 @@ def label_one(
 
 def run(args: argparse.Namespace) -> int:
     from semanticflow_core.atomic import atomic_path
-    from semanticflow_core.coarse.labels_file import open_labels
+    from semanticflow_core.coarse.labels_file import open_labels, up_to_date
     from semanticflow_core.coarse.report import quality_report
     from semanticflow_core.data import Scene, open_scene
     from semanticflow_core.data.scene import scene_files
@@ -86,27 +86,30 @@ def run(args: argparse.Namespace) -> int:
     many = len(scenes) > 1
     if many and args.out is not None and args.out.suffix == ".h5":
         raise InputError(args.out, "with several scenes --out must be a folder")
-    for s in scenes:  # fail before any work on a bad argument
-        # a sidecar caught by a glob, or no scene at all; the dropped points' warning
-        open_scene(s, args.drop_invalid).close()
     jobs = [(s, _out_path(s, args.out, many)) for s in scenes]
+    results, todo = [], []
+    for s, o in jobs:  # fail before any work on a bad argument
+        # a sidecar caught by a glob, or no scene at all; the dropped points' warning
+        with open_scene(s, args.drop_invalid) as scene:
+            if not args.force and up_to_date(o, scene, cfg):  # no worker, no Ray for it
+                results.append(("up to date", o, {}))
+            else:
+                todo.append((s, o))
+    batch = None
     if not many and args.ray is None:  # one scene: its own bar, frames per pass
-        s, o = jobs[0]
-        results = [label_one(s, o, cfg, args.force, True, args.drop_invalid)]
-        batch = None
-    else:  # a dataset: one bar over the scenes, and a failed scene does not stop the rest
-        work = [(s, o, cfg, args.force, False, args.drop_invalid) for s, o in jobs]
+        results += [label_one(s, o, cfg, args.force, True, args.drop_invalid) for s, o in todo]
+    elif todo:  # a dataset: one bar over the scenes, and a failed scene does not stop the rest
+        work = [(s, o, cfg, args.force, False, args.drop_invalid) for s, o in todo]
         batch = run_batch(label_one, work, args.jobs, "label", "scene", args.ray)
-        results = batch.done
+        results += batch.done
     for status, path, seconds in sorted(results, key=lambda r: str(r[1])):
         note = "nothing to do" if status == "up to date" else _fmt_seconds(seconds)
         print(f"{status}: {path} (config {cfg.digest()}) {note}")
     failures = 0 if batch is None else report_failures(batch, len(jobs), "scenes")
     finished = {path for _, path, _ in results}
-    jobs = [(s, o) for s, o in jobs if o in finished]
     if args.report or args.json:
         reports = {}
-        for s, o in jobs:
+        for s, o in (job for job in jobs if job[1] in finished):
             with Scene(s, args.drop_invalid) as scene:
                 rep = quality_report(scene, open_labels(o, scene))
             if rep is None:
