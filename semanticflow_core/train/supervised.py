@@ -10,7 +10,12 @@ the true instances (the upper bound the self-supervised model is measured agains
   (noise in the shared features); instead each frame's instances are matched one-to-one
   to the object slots 1..C−1 by the Hungarian algorithm on the predicted probability mass
   (as DETR-style set losses do), and background points target slot 0. Instances beyond
-  C−1 share their best slot.
+  C−1 share their best slot. Only **moving** instances (most of their points dynamic)
+  get slots; parked cars target slot 0 with the background, because the network's
+  instances are decoded from the foreground probability 1 − p(slot 0) and scored as
+  moving objects, which is also what the self-supervised L_BF teaches (ψ's dynamic
+  points). Matching every object made the mask head learn "object" and turned parked
+  cars into moving instances (precision 0.96 → 0.70, docs/model.md).
 """
 
 from __future__ import annotations
@@ -57,6 +62,20 @@ def matched_targets(logits: Tensor, instance: Tensor) -> Tensor:
     return target
 
 
+def moving_instances(instance: Tensor, dyn: Tensor) -> Tensor:
+    """``instance`` with every instance whose points are mostly static set to 0."""
+    fg = instance > 0
+    if not bool(fg.any()):
+        return instance
+    ids, member = torch.unique(instance[fg], return_inverse=True)
+    n = torch.bincount(member, minlength=len(ids))
+    moving = torch.bincount(member, weights=dyn[fg].double(), minlength=len(ids))
+    keep = (2 * moving > n)[member]
+    out = instance.clone()
+    out[fg] = torch.where(keep, instance[fg], torch.zeros_like(instance[fg]))
+    return out
+
+
 def supervised_terms(logits: Tensor, flow: Tensor, s, device, balance: str) -> dict[str, Tensor]:
     """``epe`` and ``mask_ce`` of one pair (``s``: a TrainSample with ground truth)."""
     gt = torch.as_tensor(s.gt_flow, device=device)
@@ -70,5 +89,5 @@ def supervised_terms(logits: Tensor, flow: Tensor, s, device, balance: str) -> d
         torch.as_tensor(s.gt_foreground, device=device) if s.gt_foreground is not None else inst > 0
     )
     err = torch.linalg.vector_norm(flow - gt, dim=1)
-    ce = F.cross_entropy(logits, matched_targets(logits, inst))
+    ce = F.cross_entropy(logits, matched_targets(logits, moving_instances(inst, dyn)))
     return {"epe": supervised_epe(err, valid, dyn, fg, balance), "mask_ce": ce}

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from semanticflow_core.train.supervised import matched_targets, supervised_epe
+from semanticflow_core.train.supervised import matched_targets, moving_instances, supervised_epe
 
 T = torch.tensor
 
@@ -40,3 +40,12 @@ def test_instances_are_matched_to_the_slots_that_already_hold_them():
     assert matched_targets(logits2, T([4, 4, 9, 9])).tolist() == [1, 1, 2, 2]
     # No instance: every point is background.
     assert matched_targets(logits2, T([0, 0, 0, 0])).tolist() == [0, 0, 0, 0]
+
+
+def test_only_moving_instances_keep_their_ids():
+    # Instance 3: 2 of 3 points dynamic (moving); instance 5: 1 of 2 (not a majority,
+    # parked); instance 8: none. Background stays 0.
+    inst = T([0, 3, 3, 3, 5, 5, 8])
+    dyn = T([True, True, True, False, True, False, False])
+    assert moving_instances(inst, dyn).tolist() == [0, 3, 3, 3, 0, 0, 0]
+    assert moving_instances(T([0, 0]), T([True, False])).tolist() == [0, 0]
