@@ -16,8 +16,10 @@ is dropped. With no neighbour frame at all (a one-frame scene) clusters are kept
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from sklearn.cluster import DBSCAN, HDBSCAN
+from sklearn.cluster import HDBSCAN
 
 from .config import ClusterConfig
 
@@ -30,9 +32,50 @@ def voxel_centres(points: np.ndarray, voxel: float):
     key = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]  # one int per voxel: a
     _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)  # 1-D sort
     inverse = inverse.ravel()
-    centres = np.zeros((len(counts), 3))
-    np.add.at(centres, inverse, points)
+    v = len(counts)  # bincount sums in point order, as np.add.at did, at 25x the speed
+    centres = np.stack([np.bincount(inverse, points[:, k], v) for k in range(3)], axis=1)
     return centres / counts[:, None], inverse, counts
+
+
+def dbscan(points: np.ndarray, eps: float, min_samples: int, weight=None) -> np.ndarray:
+    """(N,) DBSCAN labels (−1 = noise), equal to scikit-learn's ``DBSCAN.fit_predict``.
+
+    scikit-learn weighs each sample's neighbours with one ``np.sum`` per sample in a
+    Python loop and keeps every neighbour list as an object array: half of an AV2
+    frame's vote. Here the neighbour pairs come from one KD-tree call, the weighted
+    counts from one ``bincount``, and the clusters from the connected components of the
+    core points. scikit-learn's numbering and border rule are kept: clusters are
+    numbered in order of their lowest-index core point, and its depth-first search
+    finishes each cluster before it starts the next, so a border point within ``eps`` of
+    several clusters takes the lowest-numbered one.
+    """
+    n = len(points)
+    w = np.ones(n) if weight is None else np.asarray(weight, np.float64)
+    pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")  # i < j, d ≤ eps
+    i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int),) * 2
+    count = w + np.bincount(i, w[j], n) + np.bincount(j, w[i], n)  # a sample counts itself
+    core = count >= min_samples
+    labels = np.full(n, -1, np.int64)
+    if not core.any():
+        return labels
+    both = core[i] & core[j]
+    graph = csr_matrix((np.ones(both.sum(), np.int8), (i[both], j[both])), shape=(n, n))
+    # Weak components of the one-way graph: the undirected ones without symmetrising.
+    _, comp = connected_components(graph, directed=True, connection="weak")
+    core_idx = np.flatnonzero(core)
+    ids, first = np.unique(comp[core_idx], return_index=True)
+    rank = np.empty(comp.max() + 1, np.int64)
+    rank[ids[np.argsort(first)]] = np.arange(len(ids))
+    labels[core_idx] = rank[comp[core_idx]]
+    # Border points: non-core with a core neighbour take the lowest neighbouring label.
+    a = np.concatenate([i, j])
+    b = np.concatenate([j, i])
+    edge = ~core[a] & core[b]
+    border = np.full(n, np.iinfo(np.int64).max)
+    np.minimum.at(border, a[edge], labels[b[edge]])
+    reached = border < np.iinfo(np.int64).max
+    labels[reached] = border[reached]
+    return labels
 
 
 def voxel_dbscan(points: np.ndarray, eps: float, min_samples: int, voxel: float) -> np.ndarray:
@@ -43,10 +86,9 @@ def voxel_dbscan(points: np.ndarray, eps: float, min_samples: int, voxel: float)
     while dense LiDAR surfaces stop producing thousands of neighbours per point.
     """
     if voxel <= 0:
-        return DBSCAN(eps=eps, min_samples=min_samples).fit_predict(points)
+        return dbscan(points, eps, min_samples)
     centres, inverse, counts = voxel_centres(points, voxel)
-    labels = DBSCAN(eps=eps, min_samples=min_samples).fit_predict(centres, sample_weight=counts)
-    return labels[inverse]
+    return dbscan(centres, eps, min_samples, counts)[inverse]
 
 
 def cluster_points(points: np.ndarray, cfg: ClusterConfig) -> np.ndarray:

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 from sklearn.cluster import DBSCAN
 
-from semanticflow_core.coarse.cluster import cluster_points, consensus, relabel, voxel_dbscan
+from semanticflow_core.coarse.cluster import (
+    cluster_points,
+    consensus,
+    dbscan,
+    relabel,
+    voxel_dbscan,
+)
 from semanticflow_core.coarse.config import (
     ClusterConfig,
     CoarseConfig,
@@ -86,6 +92,39 @@ def test_voxel_dbscan_agrees_with_dbscan_on_separated_blobs():
     assert len(set(fast) - {-1}) == len(set(slow) - {-1}) == 3
     # Same partition up to renaming.
     assert len(set(zip(fast, slow, strict=True))) == 3
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dbscan_equals_scikit_learn_label_for_label(seed):
+    # Weighted and unweighted, dense and sparse: the same labels, numbering included.
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 8 + seed, (1500, 3))
+    w = rng.integers(1, 5, len(pts))
+    for weight in (None, w):
+        ours = dbscan(pts, 0.8, 5, weight)
+        theirs = DBSCAN(eps=0.8, min_samples=5).fit_predict(pts, sample_weight=weight)
+        assert np.array_equal(ours, theirs)
+        assert 0 < (ours >= 0).sum() < len(pts)  # neither all noise nor all clustered
+
+
+def test_dbscan_border_point_takes_the_lower_cluster():
+    # Two chains of points 0.25 m apart on x, 1 m between them; the point at x = 2.5 is
+    # within eps = 0.6 of the end of each chain but has 3 neighbours (itself included),
+    # under min_samples = 4, so it is a border point of both. scikit-learn's search
+    # finishes cluster 0 (the chain holding the lowest-index core point) first.
+    a = [[x, 0.0, 0.0] for x in np.arange(0.0, 2.01, 0.25)]
+    b = [[x, 0.0, 0.0] for x in np.arange(3.0, 5.01, 0.25)]
+    mid, far = [[2.5, 0.0, 0.0]], [[20.0, 0.0, 0.0]]
+    n = len(a)
+    for pts, expect in (
+        (a + b + mid + far, [0] * n + [1] * n + [0, -1]),
+        (b + a + mid + far, [0] * n + [1] * n + [0, -1]),  # b is now cluster 0
+        (mid + b + a + far, [0] + [0] * n + [1] * n + [-1]),
+    ):
+        pts = np.array(pts)
+        assert dbscan(pts, 0.6, 4).tolist() == expect
+        assert DBSCAN(eps=0.6, min_samples=4).fit_predict(pts).tolist() == expect
+    assert dbscan(np.array(far), 0.6, 3).tolist() == [-1]  # no core point at all
 
 
 def test_cluster_points_drops_small_and_numbers_from_one():
