@@ -156,6 +156,24 @@ class EgoConfig(Config):
     """
 
     voxel_m: float = param(0.15, "finest ICP voxel (m)", lo=0.02, hi=2.0, step=0.01)
+    max_range_m: float = param(
+        40.0,
+        "ICP uses the points within this range of the ego (m): beyond it a 32-beam sensor's "
+        "rings are too far apart for a surface normal, and ICP aligns the rings instead "
+        "(it then halves a 0.27° pitch change, docs/coarse.md)",
+        lo=5.0,
+        hi=1000.0,
+        step=5.0,
+    )
+    min_planarity: float = param(
+        0.15,
+        "ICP's targets are the points whose neighbourhood spreads in two directions: the "
+        "middle eigenvalue of its covariance at least this share of the largest. A stretch "
+        "of one ring is a line, whose 'normal' holds the rings in place; 0 keeps every point",
+        lo=0.0,
+        hi=1.0,
+        step=0.05,
+    )
     max_corr_m: float = param(
         1.5, "coarsest correspondence distance (m)", lo=0.1, hi=10.0, step=0.1
     )

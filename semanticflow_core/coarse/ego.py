@@ -2,6 +2,13 @@
 of t and t+1 (ground included), with a Tukey robust kernel, initialised from the poses
 when the scene has them (levels: :class:`EgoConfig`).
 
+Two choices keep ICP from aligning the sensor's rings instead of the surfaces: only points
+within ``max_range_m`` take part, and only target points whose neighbourhood is a surface
+(``min_planarity``). Far away, a 32-beam sensor's rings lie further apart than the normal's
+radius, so each neighbourhood is one stretch of ring: a line, whose "normal" holds the
+rings of t and t+1 together. Since the rings move with the sensor, that pulls the estimate
+toward no motion: with every point, a 0.27° pitch change came out as 0.05° (docs/coarse.md).
+
 Fallback: ICP is rejected when too few points match (``min_fitness``), when it fails to
 run (too few points), or when it lands farther than ``max_pose_deviation_m`` from the
 pose's answer; the pose's ego motion is used then, or, without poses, the previous
@@ -39,6 +46,19 @@ class EgoEstimate:
     rmse: float
 
 
+def _near(points: np.ndarray, max_range_m: float) -> np.ndarray:
+    return points[np.einsum("ij,ij->i", points, points) <= max_range_m**2]
+
+
+def _planar(cloud: o3d.geometry.PointCloud, share: float) -> o3d.geometry.PointCloud:
+    """The points of ``cloud`` whose covariance's middle eigenvalue is ≥ ``share`` of its
+    largest: surfaces, not lines."""
+    if share <= 0:
+        return cloud
+    ev = np.linalg.eigvalsh(np.asarray(cloud.covariances))  # ascending
+    return cloud.select_by_index(np.flatnonzero(ev[:, 1] >= share * ev[:, 2]))
+
+
 def _cloud(points: np.ndarray, voxel: float) -> o3d.geometry.PointCloud:
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
     return pc.voxel_down_sample(voxel)
@@ -62,6 +82,9 @@ def icp_ego_motion(
     """
     seed = init if init is not None else pose_motion if pose_motion is not None else fallback
     seed = np.eye(4) if seed is None else seed
+    # The target reaches one correspondence distance further: points of t near the edge
+    # keep their matches.
+    src, dst = _near(src, cfg.max_range_m), _near(dst, cfg.max_range_m + cfg.max_corr_m)
     reason = ""
     if len(src) < 30 or len(dst) < 30:
         reason = f"too few static points ({len(src)}, {len(dst)})"
@@ -72,9 +95,10 @@ def icp_ego_motion(
             voxel = cfg.voxel_m * 2.2**coarse
             s, d = _cloud(src, voxel), _cloud(dst, voxel)
             # Normals need a radius wider than the gap between LiDAR rings, whatever the voxel.
-            d.estimate_normals(
-                o3d.geometry.KDTreeSearchParamHybrid(radius=max(0.8, 3 * voxel), max_nn=30)
-            )
+            near = o3d.geometry.KDTreeSearchParamHybrid(radius=max(0.8, 3 * voxel), max_nn=30)
+            d.estimate_covariances(near)
+            d.estimate_normals(near)  # from the covariances just estimated
+            d = _planar(d, cfg.min_planarity)
             est = _reg.TransformationEstimationPointToPlane(
                 _reg.TukeyLoss(k=cfg.kernel_m * 3.0**coarse)
             )

@@ -29,6 +29,7 @@ from semanticflow_core.data import open_scene
 from semanticflow_core.errors import InputError
 from semanticflow_core.eval.ego import ego_motion_error
 from semanticflow_core.geometry import make_se3, rot_zyx, transform_points
+from semanticflow_core.sim import SimConfig, simulate_scene
 
 
 def test_grid_ground_on_a_sloped_plane_with_a_box():
@@ -157,8 +158,31 @@ def test_icp_recovers_a_known_motion(sim_scene):
     moved = transform_points(truth, static)
     est = icp_ego_motion(static, moved, EgoConfig(), init=np.eye(4))
     t, r = ego_motion_error(est.transform, truth)
-    assert est.source == "icp" and est.fitness > 0.9
+    # Fitness counts points of t with a target: line-like targets are left out.
+    assert est.source == "icp" and est.fitness > 0.5
     assert t < 0.01 and r < 0.05
+
+
+def test_icp_follows_the_surfaces_not_the_rings(tmp_path):
+    # Seed 9103's road pitches the ego by 0.2-0.3° a frame. With every point and every
+    # target, ICP started at the true motion walks off it to align the far rings (which
+    # move with the sensor): 0.15-0.29° of error. Near points and surface targets only
+    # keep it within 0.03°.
+    path = tmp_path / "s.h5"
+    simulate_scene(SimConfig(frames=3, seed=9103), path)
+    scene = open_scene(path)
+    pair, nxt = scene.pair(1), scene.frame(2)
+    src = pair.frame0.points[pair.frame0.instance_id == 0]
+    dst = nxt.points[nxt.instance_id == 0]
+    every = EgoConfig(max_range_m=1000.0, min_planarity=0.0)
+    _, r_old = ego_motion_error(
+        icp_ego_motion(src, dst, every, init=pair.ego_motion).transform, pair.ego_motion
+    )
+    t, r = ego_motion_error(
+        icp_ego_motion(src, dst, EgoConfig(), init=pair.ego_motion).transform, pair.ego_motion
+    )
+    assert r_old > 0.15
+    assert r < 0.03 and t < 0.005
 
 
 def test_icp_on_noise_falls_back_with_a_warning():
