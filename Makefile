@@ -37,6 +37,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_reading.py
 	$(BIN)/python benchmarks/bench_av2.py
 	$(BIN)/python benchmarks/bench_coarse.py
+	$(BIN)/python benchmarks/bench_coarse_speed.py
+	$(BIN)/python benchmarks/bench_ground.py
 	$(BIN)/python benchmarks/bench_dataset.py
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_eval.py

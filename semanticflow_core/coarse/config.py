@@ -20,8 +20,10 @@ class GroundConfig(Config):
     method: str = param(
         "auto",
         "'scene': the scene's ground_mask (AV2 map raster, simulator); 'grid': the local "
-        "lowest-surface fallback; 'auto': the scene's mask when it has one, else 'grid'",
-        choices=("auto", "scene", "grid"),
+        "lowest-surface fallback; 'patchwork': Patchwork++ (pypatchworkpp, its defaults, "
+        "the sensor's height from the frame's sensor pose); 'auto': the scene's mask when "
+        "it has one, else 'grid' (measured better than Patchwork++, docs/coarse.md)",
+        choices=("auto", "scene", "grid", "patchwork"),
     )
     cell_m: float = param(1.0, "grid fallback: BEV cell size (m)", lo=0.2, hi=5.0, step=0.1)
     window_cells: int = param(

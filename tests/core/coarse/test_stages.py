@@ -49,6 +49,27 @@ def test_grid_ground_against_the_simulator(sim_scene):
     assert iou > 0.9
 
 
+def test_patchwork_ground_against_the_simulator(sim_scene, capfd):
+    from semanticflow_core.coarse.ground import ground_mask
+
+    f = open_scene(sim_scene).frame(0)
+    g = ground_mask(f, GroundConfig(method="patchwork"))
+    truth = f.ground_mask.astype(bool)
+    iou = (g & truth).sum() / (g | truth).sum()
+    assert iou > 0.9
+    # The same points and sensor moved 10 m up: Patchwork++ sees them in the sensor's
+    # frame, where nothing changed (in the ego frame the ground would be 8 m above it).
+    up = make_se3(np.eye(3), np.array([0.0, 0.0, 10.0]))
+    lifted = dataclasses.replace(
+        f, points=transform_points(up, f.points), sensor_pose=up @ f.sensor_pose
+    )
+    assert (ground_mask(lifted, GroundConfig(method="patchwork")) == g).mean() > 0.99
+    # A frame's ground does not depend on the frames labelled before it in the process.
+    ground_mask(open_scene(sim_scene).frame(1), GroundConfig(method="patchwork"))
+    assert np.array_equal(ground_mask(f, GroundConfig(method="patchwork")), g)
+    assert capfd.readouterr().out == ""  # Patchwork++'s start-up line is kept off stdout
+
+
 def test_ratio_values_by_hand():
     p0 = np.array([[10.0, 0, 0], [20.0, 0, 0]], np.float32)
     em = make_se3(np.eye(3), np.array([-1.0, 0, 0]))  # ego drove 1 m forward
