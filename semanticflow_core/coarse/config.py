@@ -183,7 +183,23 @@ class EgoConfig(Config):
         0.05, "finest Tukey robust kernel width (m)", lo=0.005, hi=2.0, step=0.005
     )
     levels: int = param(3, "coarse-to-fine levels", lo=1, hi=6)
-    iterations: int = param(20, "ICP iterations per level", lo=1, hi=500)
+    iterations: int = param(20, "ICP iterations per level, at most", lo=1, hi=500)
+    converged: float = param(
+        1e-6,
+        "a level ends when ICP's fitness and RMSE change by less than this share in one "
+        "iteration (open3d's default; 1e-4 saves a quarter of ICP's time but, started from "
+        "identity, stopped a coarse level early, 83 cm off, docs/coarse.md)",
+        lo=0.0,
+        hi=0.1,
+        step=1e-5,
+    )
+    source_every: int = param(
+        3,
+        "ICP's finest level moves every k-th point of t onto all of t+1: a third of the "
+        "source measured as accurate, at three quarters of the time (docs/coarse.md)",
+        lo=1,
+        hi=100,
+    )
     min_fitness: float = param(
         0.3,
         "below this inlier share ICP is rejected and the fallback used",

@@ -93,7 +93,10 @@ def icp_ego_motion(
         for level in range(cfg.levels):
             coarse = cfg.levels - 1 - level
             voxel = cfg.voxel_m * 2.2**coarse
-            s, d = _cloud(src, voxel), _cloud(dst, voxel)
+            # The finest level moves every k-th point only: its voxels are about as small
+            # as the gaps between points, so the source's share counts there alone.
+            s = _cloud(src if coarse else src[:: cfg.source_every], voxel)
+            d = _cloud(dst, voxel)
             # Normals need a radius wider than the gap between LiDAR rings, whatever the voxel.
             near = o3d.geometry.KDTreeSearchParamHybrid(radius=max(0.8, 3 * voxel), max_nn=30)
             d.estimate_covariances(near)
@@ -108,7 +111,7 @@ def icp_ego_motion(
                 cfg.max_corr_m / 2.2**level,
                 T,
                 est,
-                _reg.ICPConvergenceCriteria(max_iteration=cfg.iterations),
+                _reg.ICPConvergenceCriteria(cfg.converged, cfg.converged, cfg.iterations),
             )
             T = np.asarray(res.transformation)
         if trace is not None:
