@@ -1,6 +1,7 @@
 """Class-agnostic instance segmentation baselines on the non-ground points of frame t.
 
-* DBSCAN (scikit-learn, on 0.1 m voxel centres weighted by counts, as the coarse stage).
+* DBSCAN (scikit-learn's algorithm, label for label, in `coarse/cluster.py`; on 0.1 m voxel
+  centres weighted by counts, as the coarse stage).
 * Ward linkage (scikit-learn ``AgglomerativeClustering``) with a k-nearest-neighbour
   connectivity graph (without it Ward needs an N × N matrix) on 0.3 m voxel centres, cut
   at ``distance_threshold``. Ward's merge distance grows with the clusters' sizes

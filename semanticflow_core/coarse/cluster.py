@@ -1,8 +1,8 @@
 """Instance clusters of the dynamic points and their temporal consensus (eq. 3).
 
-Clustering: DBSCAN (default) or HDBSCAN from scikit-learn on the dynamic non-ground
-points; clusters under ``min_cluster_points`` are dropped. Ids are ints, 0 = none,
-numbered per frame.
+Clustering: DBSCAN (default; scikit-learn's algorithm, label for label, in
+:func:`dbscan`) or scikit-learn's HDBSCAN on the dynamic non-ground points; clusters
+under ``min_cluster_points`` are dropped. Ids are ints, 0 = none, numbered per frame.
 
 Consensus, as realised here: the clusters of t−1 and t+1 are brought into t's
 coordinates with the ego motion. A cluster C of t *matches* the cluster of a neighbour
