@@ -1,6 +1,8 @@
-"""Ego motion F_ego: coarse-to-fine point-to-plane ICP (open3d) between the static points
-of t and t+1 (ground included), with a Tukey robust kernel, initialised from the poses
-when the scene has them (levels: :class:`EgoConfig`).
+"""Ego motion F_ego: coarse-to-fine point-to-plane ICP between the static points of t and
+t+1 (ground included), with a Tukey robust kernel, initialised from the poses when the
+scene has them (levels: :class:`EgoConfig`). open3d downsamples and estimates the
+normals; the ICP iterations are :mod:`.icp`'s, which give the same transform on every
+run (open3d's own differ in the last bits from run to run).
 
 Two choices keep ICP from aligning the sensor's rings instead of the surfaces: only points
 within ``max_range_m`` take part, and only target points whose neighbourhood is a surface
@@ -25,8 +27,7 @@ import open3d as o3d
 
 from ..trace import Trace
 from .config import EgoConfig
-
-_reg = o3d.pipelines.registration
+from .icp import point_to_plane_icp
 
 
 @dataclass(frozen=True)
@@ -102,20 +103,19 @@ def icp_ego_motion(
             d.estimate_covariances(near)
             d.estimate_normals(near)  # from the covariances just estimated
             d = _planar(d, cfg.min_planarity)
-            est = _reg.TransformationEstimationPointToPlane(
-                _reg.TukeyLoss(k=cfg.kernel_m * 3.0**coarse)
-            )
-            res = _reg.registration_icp(
-                s,
-                d,
-                cfg.max_corr_m / 2.2**level,
+            res = point_to_plane_icp(
+                np.asarray(s.points),
+                np.asarray(d.points),
+                np.asarray(d.normals),
                 T,
-                est,
-                _reg.ICPConvergenceCriteria(cfg.converged, cfg.converged, cfg.iterations),
+                cfg.max_corr_m / 2.2**level,
+                cfg.kernel_m * 3.0**coarse,
+                cfg.iterations,
+                cfg.converged,
             )
-            T = np.asarray(res.transformation)
+            T = res.transform
         if trace is not None:
-            corr = np.asarray(res.correspondence_set)
+            corr = res.pairs
             sp = np.asarray(s.points)[corr[:, 0]] if len(corr) else np.zeros((0, 3))
             dp = np.asarray(d.points)[corr[:, 1]] if len(corr) else np.zeros((0, 3))
             normals = np.asarray(d.normals)[corr[:, 1]] if len(corr) else np.zeros((0, 3))

@@ -140,12 +140,8 @@ def test_label_on_ray_gives_the_serial_labels(sim_scene, tmp_path):
     for name in ("a.labels.h5",):
         want, got = _datasets(serial / name), _datasets(on_ray / name)
         assert want.keys() == got.keys() and _attrs(serial / name) == _attrs(on_ray / name)
-        for key, w in want.items():
-            if key.endswith(("ego_motion", "icp_rmse", "icp_fitness")):
-                # open3d's ICP sums in thread order: two serial runs differ by 1e-16 too
-                np.testing.assert_allclose(got[key], w, atol=1e-9, err_msg=key)
-            else:
-                assert np.array_equal(got[key], w), key  # ψ, clusters, ground: exactly
+        for key, w in want.items():  # ego motion and ICP's figures included
+            assert got[key].tobytes() == w.tobytes(), key
 
 
 def test_convert_on_ray_writes_the_serial_scenes_byte_for_byte(tmp_path):

@@ -130,9 +130,9 @@ def test_label_rows_line_up_with_the_file_points(scenes, tmp_path):
                 assert len(d) == len(keep)
                 np.testing.assert_array_equal(d[keep], fc[key][name][()])
                 assert not d[~keep].any()  # ψ 0, no cluster, not ground
-            if "ego_motion" in fc[key]:  # ICP's threads sum in any order: 1e-16 apart
+            if "ego_motion" in fc[key]:  # the same points, so the same ICP, bit for bit
                 em_d, em_c = fd[key]["ego_motion"][()], fc[key]["ego_motion"][()]
-                np.testing.assert_allclose(em_d, em_c, atol=1e-12)
+                assert em_d.tobytes() == em_c.tobytes()
     # the sidecar reads back for the kept points only, in the scene's order
     from semanticflow_core.coarse.labels_file import open_labels
 

@@ -206,6 +206,37 @@ def test_icp_follows_the_surfaces_not_the_rings(tmp_path):
     assert r < 0.03 and t < 0.005
 
 
+def test_icp_matches_open3d_and_repeats_bit_for_bit(sim_scene):
+    import open3d as o3d
+
+    from semanticflow_core.coarse.icp import point_to_plane_icp
+
+    f = open_scene(sim_scene).frame(0)
+    static = f.points[f.instance_id == 0].astype(np.float64)
+    truth = make_se3(rot_zyx(0.02, 0.004, -0.003), np.array([0.8, 0.05, 0.02]))
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(static)).voxel_down_sample(0.3)
+    dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(transform_points(truth, static)))
+    dst = dst.voxel_down_sample(0.3)
+    dst.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.9, max_nn=30))
+    reg = o3d.pipelines.registration
+    theirs = reg.registration_icp(
+        src,
+        dst,
+        1.0,
+        np.eye(4),
+        reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=0.3)),
+        reg.ICPConvergenceCriteria(1e-6, 1e-6, 20),
+    )
+    args = (np.asarray(src.points), np.asarray(dst.points), np.asarray(dst.normals))
+    ours = point_to_plane_icp(*args, np.eye(4), 1.0, 0.3, 20, 1e-6)
+    # open3d's algorithm step for step: the same transform but for its summation order.
+    np.testing.assert_allclose(ours.transform, theirs.transformation, atol=1e-9)
+    assert ours.fitness == pytest.approx(theirs.fitness, abs=1e-9)
+    assert len(ours.pairs) == len(np.asarray(theirs.correspondence_set))
+    again = point_to_plane_icp(*args, np.eye(4), 1.0, 0.3, 20, 1e-6)
+    assert again.transform.tobytes() == ours.transform.tobytes()
+
+
 def test_icp_on_noise_falls_back_with_a_warning():
     rng = np.random.default_rng(5)
     a, b = rng.uniform(-30, 30, (3000, 3)), rng.uniform(-30, 30, (3000, 3))
