@@ -74,11 +74,9 @@ def base_tree(ref: str, into: Path) -> Path:
 
 
 def run_side(path_first: Path | None, scene: Path, out: Path) -> dict:
+    first = str(path_first or ROOT)  # the baseline's tree, or the working tree
     env = dict(os.environ, GLOG_minloglevel="2")
-    if path_first is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(path_first), str(ROOT / "benchmarks")])
-    else:
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(ROOT / "benchmarks")])
+    env["PYTHONPATH"] = os.pathsep.join([first, str(ROOT / "benchmarks")])
     code = f"import bench_coarse_speed as b; b.child({str(scene)!r}, {str(out)!r})"
     subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=out.parent)
     z = np.load(out)

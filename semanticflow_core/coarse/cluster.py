@@ -52,7 +52,7 @@ def dbscan(points: np.ndarray, eps: float, min_samples: int, weight=None) -> np.
     n = len(points)
     w = np.ones(n) if weight is None else np.asarray(weight, np.float64)
     pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")  # i < j, d ≤ eps
-    i, j = (pairs[:, 0], pairs[:, 1]) if len(pairs) else (np.zeros(0, int),) * 2
+    i, j = pairs[:, 0], pairs[:, 1]  # (0, 2) when there are none
     count = w + np.bincount(i, w[j], n) + np.bincount(j, w[i], n)  # a sample counts itself
     core = count >= min_samples
     labels = np.full(n, -1, np.int64)

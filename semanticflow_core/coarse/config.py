@@ -186,9 +186,10 @@ class EgoConfig(Config):
     iterations: int = param(20, "ICP iterations per level, at most", lo=1, hi=500)
     converged: float = param(
         1e-6,
-        "a level ends when ICP's fitness and RMSE change by less than this share in one "
-        "iteration (open3d's default; 1e-4 saves a quarter of ICP's time but, started from "
-        "identity, stopped a coarse level early, 83 cm off, docs/coarse.md)",
+        "a level ends when ICP's fitness and inlier RMSE each change by less than this in "
+        "one iteration (absolute, as open3d's criteria; open3d's default). 1e-4 saves a "
+        "quarter of ICP's time but, started from identity, stopped a coarse level early, "
+        "83 cm off (docs/coarse.md)",
         lo=0.0,
         hi=0.1,
         step=1e-5,

@@ -82,17 +82,18 @@ def patchwork_ground(points: np.ndarray, sensor_pose: np.ndarray | None) -> np.n
 
 def ground_mask(frame: Frame, cfg: GroundConfig, trace: Trace | None = None) -> np.ndarray:
     """(N,) bool ground mask of ``frame`` by ``cfg.method``."""
-    use_scene = cfg.method == "scene" or (cfg.method == "auto" and frame.ground_mask is not None)
-    if use_scene:
+    method = cfg.method
+    if method == "auto":
+        method = "grid" if frame.ground_mask is None else "scene"
+    if method == "scene":
         if frame.ground_mask is None:
             raise ValueError("ground method 'scene' but the frame has no ground_mask")
         mask = frame.ground_mask.astype(bool)
-    elif cfg.method == "patchwork":
+    elif method == "patchwork":
         mask = patchwork_ground(frame.points, frame.sensor_pose)
     else:
         mask = grid_ground(frame.points, cfg)
     if trace is not None:
         trace.put("coarse/ground", "mask", mask, frame.timestamp_ns)
-        method = "scene" if use_scene else "patchwork" if cfg.method == "patchwork" else "grid"
         trace.put("coarse/ground", "method", method, frame.timestamp_ns)
     return mask

@@ -4,9 +4,8 @@ open3d's ``registration_icp`` sums its normal equations in parallel in whatever 
 threads finish, so the same call gives transforms 1e-18–1e-17 apart from one run to the
 next, even on one thread. Labels made on a Ray cluster could then never equal the serial
 run's byte for byte (issue 13). This is the same algorithm, open3d's steps one for one.
-The correspondences come from scipy's KD-tree, which answers each query alike however
-it splits them over threads. The sums come from ``np.einsum`` in one thread, always in
-the same order.
+The correspondences come from scipy's KD-tree, queried on one thread. The sums come from
+``np.einsum`` in one thread, always in the same order.
 
 Each iteration moves the source by the current transform and pairs every source point
 with its nearest target within ``max_corr``. The residual is the distance to the
@@ -25,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..geometry import make_se3, rot_zyx
+
 
 @dataclass(frozen=True)
 class IcpResult:
@@ -41,18 +42,6 @@ class IcpResult:
     fitness: float
     inlier_rmse: float
     pairs: np.ndarray
-
-
-def _step_matrix(x: np.ndarray) -> np.ndarray:
-    a, b, g = x[:3]
-    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
-    rz = np.array([[cg, -sg, 0.0], [sg, cg, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
-    out = np.eye(4)
-    out[:3, :3] = rz @ ry @ rx
-    out[:3, 3] = x[3:]
-    return out
 
 
 def _match(tree: cKDTree, moved: np.ndarray, max_corr: float):
@@ -74,12 +63,11 @@ def point_to_plane_icp(
     kernel: float,
     iterations: int,
     converged: float,
-    tree: cKDTree | None = None,
 ) -> IcpResult:
     """Register ``src`` (N, 3) onto ``dst`` (M, 3) with target ``normals`` (M, 3)."""
     src = np.asarray(src, np.float64)
     dst = np.asarray(dst, np.float64)
-    tree = tree if tree is not None else cKDTree(dst)
+    tree = cKDTree(dst)
     T = np.array(init, np.float64)
     moved = src @ T[:3, :3].T + T[:3, 3]
     i, j, fitness, rmse = _match(tree, moved, max_corr)
@@ -96,7 +84,7 @@ def point_to_plane_icp(
             x = np.linalg.solve(a, b)
         except np.linalg.LinAlgError:
             break
-        T = _step_matrix(x) @ T
+        T = make_se3(rot_zyx(x[2], x[1], x[0]), x[3:]) @ T  # open3d's ZYX step
         moved = src @ T[:3, :3].T + T[:3, 3]
         prev = (fitness, rmse)
         i, j, fitness, rmse = _match(tree, moved, max_corr)

@@ -134,20 +134,25 @@ def label_scene(
 
     # -- pass 2: ψ, clusters, consensus, final ICP --------------------------------------------
     window: dict[int, _Work] = {}  # frames t-1, t, t+1 around the one being finished
+    c = _Clock()  # frame 0's clock starts with its ground
     nxt = scene.frame(0)
+    g_nxt = ground_mask(nxt, cfg.ground, trace)
+    c.lap("ground")
     for i in range(n):
-        f = nxt
-        c = _Clock()
-        g = ground_mask(f, cfg.ground, trace)
-        c.lap("ground")
+        # Each frame's ground is found once here: as t+1 for the ratio test, then as t.
+        f, g = nxt, g_nxt
+        if i:
+            c = _Clock()
         ng = ~g
         flags = dufo.segment(f.points[ng], poses[i], f.sensor_pose)
         c.lap("dufomap")
         ratio = None
         if i + 1 < n:
             nxt = scene.frame(i + 1)
-            g1 = ground_mask(nxt, cfg.ground)
-            ratio = ratio_values(f.points[ng], init[i], nxt.points[~g1])
+            c.lap("ratio")
+            g_nxt = ground_mask(nxt, cfg.ground, trace)
+            c.lap("ground")
+            ratio = ratio_values(f.points[ng], init[i], nxt.points[~g_nxt])
         elif i >= 1:  # the last frame looks back instead: R⁻¹ into t−1
             prev_w = window[i - 1]
             ratio = ratio_values(
