@@ -47,6 +47,11 @@ class Decoding:
         return (
             f"p_fg>{self.fg_threshold:g} link {c.link_m:g} m, dv {c.max_speed_diff_mps:g} m/s, "
             f"min {c.min_points}, cell {c.cell_m:g}"
+            + (
+                f", link {c.link_per_m:g}·r in [{c.link_min_m:g}, {c.link_m:g}]"
+                if c.link_per_m
+                else ""
+            )
         )
 
 
@@ -64,6 +69,11 @@ def decodings() -> list[Decoding]:
         out.append(Decoding(0.5, dataclasses.replace(base, min_points=mp)))
     for cell in (0.3, 1.0):
         out.append(Decoding(0.5, dataclasses.replace(base, cell_m=cell)))
+    # The link growing with range (at most link_m = 2 m): short near, where neighbours
+    # that move alike merge, and long far, where the rings part.
+    for per_m, lo in ((0.05, 1.0), (0.1, 1.0), (0.15, 1.0), (0.1, 1.5), (0.2, 1.0)):
+        cfg = dataclasses.replace(base, link_per_m=per_m, link_min_m=lo)
+        out.append(Decoding(0.5, cfg))
     return out
 
 

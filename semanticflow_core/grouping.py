@@ -17,13 +17,21 @@ def group_instances(
     max_flow_diff_m: float,
     min_points: int,
     cell_m: float = 0.5,
+    link_per_m: float = 0.0,
+    link_min_m: float = 0.0,
 ) -> np.ndarray:
     """(N,) int32 ids (0 = none, 1.. in order of each instance's first point): connected
     components of the ``foreground`` points, gathered into ``cell_m`` cubes first (a
     cube's points stay together); two cubes are linked when their centroids are within
     ``link_m`` and their mean flows differ by less than ``max_flow_diff_m``. Components
     under ``min_points`` points are dropped. The cubes keep the neighbour search small:
-    half of a frame's points within 2 m of each other are millions of point pairs."""
+    half of a frame's points within 2 m of each other are millions of point pairs.
+
+    With ``link_per_m`` > 0 the link grows with range: two cubes whose centres lie ``r`` m
+    from the sensor on average (horizontally) link within ``clip(link_per_m · r,
+    link_min_m, link_m)``. A LiDAR's rings part with range, so a far object needs the long
+    link to hold together, while near objects, densely sampled, need less, and a short
+    link keeps apart neighbours that move alike (a cyclist beside a car, a convoy)."""
     out = np.zeros(len(points), np.int32)
     idx = np.flatnonzero(foreground)
     if len(idx) < min_points:
@@ -36,6 +44,10 @@ def group_instances(
     centre = np.stack([np.bincount(cell, points[idx, j], n_cell) for j in range(3)], 1) / size
     mean_flow = np.stack([np.bincount(cell, flow[idx, j], n_cell) for j in range(3)], 1) / size
     pairs = cKDTree(centre).query_pairs(link_m, output_type="ndarray")
+    if link_per_m > 0 and len(pairs):
+        r = 0.5 * (np.hypot(*centre[pairs[:, 0], :2].T) + np.hypot(*centre[pairs[:, 1], :2].T))
+        limit = np.clip(link_per_m * r, link_min_m, link_m)
+        pairs = pairs[np.linalg.norm(centre[pairs[:, 0]] - centre[pairs[:, 1]], axis=1) < limit]
     diff = np.linalg.norm(mean_flow[pairs[:, 0]] - mean_flow[pairs[:, 1]], axis=1)
     pairs = pairs[diff < max_flow_diff_m]
     graph = coo_matrix(

@@ -53,6 +53,16 @@ class InstanceConfig(Config):
         hi=5.0,
         lo_open=True,
     )
+    link_per_m: float = param(
+        0.0,
+        "the link grows with range: link_per_m × range, between link_min_m and link_m "
+        "(0 = link_m everywhere)",
+        lo=0.0,
+        hi=1.0,
+    )
+    link_min_m: float = param(
+        0.0, "with link_per_m: the shortest link, near the sensor (m)", lo=0.0, hi=20.0
+    )
 
 
 def instances_of(
@@ -71,6 +81,8 @@ def instances_of(
         cfg.max_speed_diff_mps * dt_s,
         cfg.min_points,
         cfg.cell_m,
+        cfg.link_per_m,
+        cfg.link_min_m,
     )
 
 

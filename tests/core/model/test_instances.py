@@ -43,6 +43,29 @@ def test_side_by_side_cars_split_only_when_their_flows_differ():
     assert set(instances_of(pts, near, fg, 0.05)) == {1, 2}
 
 
+def _grid_block(x, y):
+    """A 2 x 1 x 1 m block of points 0.25 m apart, corner (x, y, 0): each 0.5 m cube of it
+    holds points centred in the cube, so the cube centres are known exactly."""
+    g = np.arange(0.125, 2.0, 0.25)
+    xs, ys, zs = np.meshgrid(g, g[:4], g[:4], indexing="ij")
+    return np.stack([xs.ravel() + x, ys.ravel() + y, zs.ravel()], 1)
+
+
+@pytest.mark.parametrize("y, near", [(5.0, True), (30.0, False)])
+def test_the_link_grows_with_range(y, near):
+    # Two blocks 1 m apart moving alike: their facing cubes' centres are 1.5 m apart, within
+    # the fixed 2 m link. With the link at 0.1 m per metre of range, between 1 and 2 m, it
+    # is 1 m at 5-6 m from the sensor (two instances) and 2 m at 30 m (one).
+    pts = np.concatenate([_grid_block(0.0, y), _grid_block(3.0, y)])
+    flow = np.tile([1.0, 0.0, 0.0], (len(pts), 1))
+    fg = np.ones(len(pts), bool)
+    assert set(instances_of(pts, flow, fg, 0.1)) == {1}
+    cfg = InstanceConfig(link_per_m=0.1, link_min_m=1.0)
+    inst = instances_of(pts, flow, fg, 0.1, cfg)
+    expected = np.repeat([1, 2], 128) if near else np.ones(256)
+    np.testing.assert_array_equal(inst, expected)
+
+
 def test_small_groups_are_dropped():
     rng = np.random.default_rng(2)
     pts = np.concatenate([_block(rng, 0, 0, 60), _block(rng, 20, 0, 49)])
