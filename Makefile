@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint bench bench-learning sample-logs checkpoint checkpoint-varied checkpoint-mix clean
+.PHONY: demo test lint bench bench-learning sample-logs checkpoint checkpoint-varied checkpoint-mix table3 clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -121,6 +121,19 @@ checkpoint-mix: $(STAMP)
 	  --preset tiny --steps 4500 --out runs/tiny_mix $$R
 	$(BIN)/semanticflow select runs/tiny_mix --val $(MIX_SELECT) \
 	  --out runs/tiny_mix/selected.pt --json runs/tiny_mix/select.json
+
+# The paper's Table 3 (docs/eval.md, "Table 3"): the five loss rows (train --preset seflow,
+# seflow+bf, ..., full), 3 training seeds each, 400 steps on the 64 training scenes of
+# `make checkpoint`, two runs at a time; each run's last checkpoint scored on the 9 and 36
+# default test pairs (family 13000), mean ± std per row (about 2 hours on 2 CPU cores).
+TEST_DATA := runs/test/d_13000_3x8 runs/test/d_13100_12x8
+table3: $(STAMP)
+	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
+	$(BIN)/semanticflow simulate runs/test/d_13000_3x8 --scenes 3 --frames 8 --seed 13000
+	$(BIN)/semanticflow simulate runs/test/d_13100_12x8 --scenes 12 --frames 8 --seed 13100
+	$(BIN)/semanticflow label --jobs 2 $(TRAIN_DATA)/scene_???.h5
+	$(BIN)/python scripts/table3.py --data $(TRAIN_DATA) --test $(TEST_DATA) \
+	  --out runs/table3 --steps 400 --jobs 2
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache
