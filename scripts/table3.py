@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, nargs="+", required=True, help="training scenes")
     p.add_argument("--test", type=Path, nargs="+", required=True, help="test scene folders")
     p.add_argument("--out", type=Path, required=True, help="folder of the 15 runs")
-    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--steps", type=int, default=400, help="steps per run")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--max-pairs", type=int, default=3, help="test pairs per scene")
@@ -100,8 +100,8 @@ def main(argv: list[str] | None = None) -> int:
         while todo and len(active) < args.jobs:
             run = todo.pop(0)
             share_pair_cache(run, runs, args.steps)
-            log = open(run / "train.log", "a")  # noqa: SIM115 - closed with the process
-            proc = subprocess.Popen(train_cmd(args.data, run), stdout=log, stderr=log, env=env)
+            with open(run / "train.log", "a") as log:  # the child keeps its own handle
+                proc = subprocess.Popen(train_cmd(args.data, run), stdout=log, stderr=log, env=env)
             active.append((run, proc, time.time()))
         time.sleep(5)
         for item in list(active):

@@ -45,8 +45,8 @@ def group_instances(
     mean_flow = np.stack([np.bincount(cell, flow[idx, j], n_cell) for j in range(3)], 1) / size
     pairs = cKDTree(centre).query_pairs(link_m, output_type="ndarray")
     if link_per_m > 0 and len(pairs):
-        r = 0.5 * (np.hypot(*centre[pairs[:, 0], :2].T) + np.hypot(*centre[pairs[:, 1], :2].T))
-        limit = np.clip(link_per_m * r, link_min_m, link_m)
+        r = np.hypot(centre[:, 0], centre[:, 1])
+        limit = np.clip(link_per_m * 0.5 * (r[pairs[:, 0]] + r[pairs[:, 1]]), link_min_m, link_m)
         pairs = pairs[np.linalg.norm(centre[pairs[:, 0]] - centre[pairs[:, 1]], axis=1) < limit]
     diff = np.linalg.norm(mean_flow[pairs[:, 0]] - mean_flow[pairs[:, 1]], axis=1)
     pairs = pairs[diff < max_flow_diff_m]
