@@ -114,4 +114,4 @@ def test_a_killed_convert_leaves_no_scene_and_reruns(source, request, tmp_path):
     res = subprocess.run(_cli(*args), capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     with h5py.File(out, "r") as f:
-        assert len(f.keys()) == {"av2": 2, "kitti": 6}[source]  # every sweep
+        assert len(f.keys()) == {"av2": 2, "kitti": 30}[source]  # every sweep

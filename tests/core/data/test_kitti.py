@@ -15,14 +15,17 @@ from semanticflow_core.geometry import transform_points
 
 def test_converted_sequence_is_aligned_by_its_poses(kitti_seq, tmp_path):
     out = tmp_path / "kitti.h5"
-    assert convert_kitti(kitti_seq, out) == 6
+    assert convert_kitti(kitti_seq, out) == 30
     s = open_scene(out)
     assert s.attrs["source"] == "kitti-odometry" and not s.attrs["has_gt"]
     assert set(np.diff(s.timestamps)) == {DEFAULT_DT_NS}
     f0 = s.frame(0)
-    # About 0.86 m per sweep along the LiDAR's x (forward).
-    step = s.pair(0).ego_motion[:3, 3]
-    assert 0.8 < -step[0] < 0.92 and abs(step[1]) < 0.05 and abs(step[2]) < 0.05
+    # The car accelerates along the LiDAR's x (forward): about 0.67 m in the first sweep,
+    # 0.95 m in the last (the data README), the same heading throughout.
+    first, last = s.pair(0).ego_motion[:3, 3], s.pair(28).ego_motion[:3, 3]
+    assert 0.62 < -first[0] < 0.72 and 0.9 < -last[0] < 1.0
+    for step in (first, last):
+        assert abs(step[1]) < 0.05 and abs(step[2]) < 0.05
     # The ego frame stands on the ground: the road under the car is near z = 0.
     near = np.linalg.norm(f0.points[:, :2], axis=1) < 8
     assert abs(np.percentile(f0.points[near, 2], 5)) < 0.25
@@ -47,7 +50,7 @@ def test_bad_kitti_folders(kitti_seq, tmp_path):
     (tmp_path / "poses").mkdir()
     poses = (kitti_seq.parent.parent / "poses" / "00.txt").read_text().splitlines()
     (tmp_path / "poses" / "00.txt").write_text("\n".join(poses[:4]) + "\n")
-    with pytest.raises(InputError, match="4 poses for sweeps up to frame 5"):
+    with pytest.raises(InputError, match="4 poses for sweeps up to frame 29"):
         convert_kitti(seq, tmp_path / "b.h5")
     (tmp_path / "poses" / "00.txt").write_text("\n".join(poses) + "\n")
     last = sorted((seq / "velodyne").glob("*.bin"))[-1]
