@@ -152,12 +152,15 @@ def label_scene(
             c.lap("ratio")
             g_nxt = ground_mask(nxt, cfg.ground, trace)
             c.lap("ground")
-            ratio = ratio_values(f.points[ng], init[i], nxt.points[~g_nxt])
+            # Against every point of t+1, ground included: a low static point whose
+            # neighbours fell into t+1's ground mask is not dynamic (KITTI frame 0's
+            # ground mask is 3.6 points in 100 smaller than frame 1's, and against t+1's
+            # non-ground points alone 12 % of its points failed the test, 49 % after the
+            # vote; docs/coarse.md)
+            ratio = ratio_values(f.points[ng], init[i], nxt.points)
         elif i >= 1:  # the last frame looks back instead: R⁻¹ into t−1
             prev_w = window[i - 1]
-            ratio = ratio_values(
-                f.points[ng], inv_se3(init[i - 1]), prev_w.frame.points[~prev_w.ground]
-            )
+            ratio = ratio_values(f.points[ng], inv_se3(init[i - 1]), prev_w.frame.points)
         c.lap("ratio")
         psi = coarse_psi(f.points, g, flags, ratio, cfg.dynamic, trace, f.timestamp_ns)
         c.lap("vote")
