@@ -36,6 +36,14 @@ class ModelConfig(Config):
         "height and the offset inside the pillar, so the network is translation-equivariant "
         "and cannot memorise where its training scenes' objects were (docs/model.md)",
     )
+    height_ref: str = param(
+        "ground",
+        "what f⁰'s heights are measured from: 'ground', each pair's ground height "
+        "(coarse.ground.ground_height of frame t+1, given in the batch), so a frame shifted "
+        "vertically gets the same flow; 'ego', the raw z of the ego frame (checkpoints made "
+        "before this setting, whose flow changed with the frame's height: docs/model.md)",
+        choices=("ground", "ego"),
+    )
 
     correlation_radius: int = param(
         0,

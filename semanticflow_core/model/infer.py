@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from ..coarse.config import CoarseConfig
-from ..coarse.ground import ground_mask
+from ..coarse.ground import ground_height, ground_mask
 from ..coarse.labels_file import default_labels_path, open_labels, up_to_date
 from ..coarse.pipeline import label_scene
 from ..data.frame import FramePair
@@ -36,6 +36,7 @@ from ..data.validity import expand, with_validity
 from ..errors import InputError
 from ..geometry import transform_points
 from ..trace import Trace
+from .gate import GateConfig, gate_keep, gated
 from .instances import instance_scores, instances_of
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
@@ -58,6 +59,7 @@ class Prediction:
     instance: np.ndarray  # (N,) int32, 0 = no moving instance
     instance_score: np.ndarray  # (N,) float32
     seen1: np.ndarray | None = None  # (M,) bool, the points of t+1 the network saw
+    fg_prob: np.ndarray | None = None  # (N,) L_BF's p_fg (0 for unseen points)
 
 
 def predict_pair(
@@ -92,9 +94,10 @@ def predict_pair(
     em = np.array(em, np.float64)  # a writable copy: torch warns on read-only arrays
     keep0 = np.ones(f0.num_points, bool)
     keep1 = np.ones(f1.num_points, bool)
+    g1 = ground_mask(f1, gcfg)
     if remove_ground:
         keep0 &= ~ground_mask(f0, gcfg)
-        keep1 &= ~ground_mask(f1, gcfg)
+        keep1 &= ~g1
     if crop_m > 0:
         keep0 &= (np.abs(f0.points[:, :2]) < crop_m).all(axis=1)
         keep1 &= (np.abs(f1.points[:, :2]) < crop_m).all(axis=1)
@@ -105,6 +108,7 @@ def predict_pair(
         t(f1.points[keep1]),
         torch.zeros(int(keep1.sum()), dtype=torch.long, device=device),
         t(em[None]),
+        t([ground_height(f1.points, g1)]),
     )
     with torch.no_grad():
         out = model(mb, keep_iterations=keep_iterations)
@@ -131,7 +135,7 @@ def predict_pair(
         outputs = {"flow": flow, "label": label, "score": score, "seen": keep0}
         for key, value in {**outputs, "instance": instance}.items():
             trace.put("model/output", key, value, ts)
-    return Prediction(flow, label, score, keep0, em, out, instance, instance_score, keep1)
+    return Prediction(flow, label, score, keep0, em, out, instance, instance_score, keep1, fg_prob)
 
 
 def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarray:
@@ -139,6 +143,14 @@ def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarra
     pc0 = pair.frame0.points
     ego = transform_points(p.ego_motion, pc0) - pc0
     return refine_rigid(pc0, pair.frame1.points, p.flow, p.instance, ego, p.seen1, cfg).flow
+
+
+def gated_flow(pair: FramePair, p: Prediction, cfg: GateConfig, flow=None) -> np.ndarray:
+    """``flow`` (default ``p.flow``) with the ego flow wherever the gate drops ΔF."""
+    pc0 = pair.frame0.points
+    ego = transform_points(p.ego_motion, pc0) - pc0
+    keep = gate_keep(p.fg_prob, p.instance, cfg)
+    return gated(p.flow if flow is None else flow, ego, keep)
 
 
 def has_ego_motion(scene: Scene) -> bool:
@@ -170,16 +182,21 @@ def infer_scene(
     progress: Callable[[int, int], None] | None = None,
     coarse: CoarseConfig | None = None,
     refine: RefineConfig | None = None,
+    gate: GateConfig | None = None,
 ) -> int:
     """Predict every pair of ``scene`` into ``out`` (atomically); returns frames written.
     Without poses, F_ego is the coarse stage's (``coarse``: the run's CoarseConfig).
-    ``refine`` replaces each moving instance's flow by its rigid fit (:mod:`.refine`)."""
+    ``refine`` replaces each moving instance's flow by its rigid fit (:mod:`.refine`);
+    ``gate`` then gives the ego flow to the points the network does not call moving
+    (:mod:`.gate`)."""
     egos = None if has_ego_motion(scene) else coarse_ego_motions(scene, coarse or CoarseConfig())
     with SceneWriter(out, attrs=attrs) as w:
         for i, pair in enumerate(scene.pairs()):
             em = None if egos is None else egos[i]
             p = predict_pair(model, pair, crop_m, remove_ground, device=device, ego_motion=em)
             flow = p.flow if refine is None else refined_flow(pair, p, refine)
+            if gate is not None and gate.mode != "off":
+                flow = gated_flow(pair, p, gate, flow)
             valid = scene.point_valid(i)
             origin_flow = p.ego_motion[:3, 3].astype(np.float32)  # transform(T, 0) - 0
             data = {

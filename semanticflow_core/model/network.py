@@ -2,9 +2,10 @@
 
 1. The points of t are moved into t+1's coordinates by F_ego (DeFlow/SeFlow do the
    same), so static points already coincide and the network predicts the residual ΔF.
-2. A point MLP embeds each point with its height and its offset from its pillar's
-   centre (and, with ``absolute_xy``, its x, y): f⁰ (N, D). All inputs are scaled to
-   order one.
+2. A point MLP embeds each point with its height (above the pair's ground with
+   ``height_ref = 'ground'``, so the flow does not depend on where the frame's origin
+   sits vertically) and its offset from its pillar's centre (and, with ``absolute_xy``,
+   its x, y): f⁰ (N, D). All inputs are scaled to order one.
 3. f⁰ is averaged into 0.3 m BEV pillars, per frame; the two maps are stacked and run
    through the shared encoder (:mod:`.encoder`). With ``correlation_radius`` > 0, a
    local cost volume between the two maps (:mod:`.correlation`) joins the encoder at
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from .config import ModelConfig
 from .correlation import LocalCorrelation
@@ -38,6 +40,8 @@ class ModelBatch:
         pc0: (N, 3) points of t, in t's coordinates.  batch0: (N,) pair index.
         pc1: (M, 3) points of t+1.  batch1: (M,) pair index.
         ego_motion: (B, 4, 4) F_ego of each pair (t -> t+1).
+        ground_z: (B,) each pair's ground height in t+1's coordinates (m), which heights
+            are measured from when ``ModelConfig.height_ref`` is 'ground'; None reads 0.
     """
 
     pc0: Tensor
@@ -45,15 +49,15 @@ class ModelBatch:
     pc1: Tensor
     batch1: Tensor
     ego_motion: Tensor
+    ground_z: Tensor | None = None
 
     @property
     def size(self) -> int:
         return int(self.ego_motion.shape[0])
 
     def to(self, device: torch.device | str) -> ModelBatch:
-        return ModelBatch(
-            *(t.to(device) for t in (self.pc0, self.batch0, self.pc1, self.batch1, self.ego_motion))
-        )
+        tensors = (self.pc0, self.batch0, self.pc1, self.batch1, self.ego_motion, self.ground_z)
+        return ModelBatch(*(None if t is None else t.to(device) for t in tensors))
 
     def ego_flow(self) -> Tensor:
         """(N, 3) flow of the points of t under each pair's F_ego."""
@@ -107,13 +111,18 @@ class SemanticFlowNet(nn.Module):
         nn.init.zeros_(self.flow_head.weight)  # start at F = F_ego
         nn.init.zeros_(self.flow_head.bias)
 
-    def _embed(self, points: Tensor, batch: Tensor) -> tuple[Tensor, Tensor]:
+    def _embed(
+        self, points: Tensor, batch: Tensor, ground_z: Tensor | None
+    ) -> tuple[Tensor, Tensor]:
         cfg = self.cfg
         flat, offset = pillar_index(points, batch, cfg.voxel_m, cfg.range_m, cfg.grid_size)
         # Inputs of order one: offsets in voxels, heights and positions in units of
         # _HEIGHT_M and range_m (raw metres of ±50 next to offsets of ±0.15 starve the
         # offsets' weights under Adam's shared step size).
-        feats = [offset / cfg.voxel_m, points[:, 2:] / _HEIGHT_M]
+        z = points[:, 2:]
+        if cfg.height_ref == "ground" and ground_z is not None:
+            z = z - ground_z[batch, None]  # above the ground, wherever the ego origin sits
+        feats = [offset / cfg.voxel_m, z / _HEIGHT_M]
         if cfg.absolute_xy:
             feats.append(points[:, :2] / cfg.range_m)
         f0 = self.point_mlp(torch.cat(feats, dim=1))
@@ -123,8 +132,8 @@ class SemanticFlowNet(nn.Module):
         cfg, g, b = self.cfg, self.cfg.grid_size, x.size
         ego_flow = x.ego_flow()
         pc0 = x.pc0 + ego_flow  # in t+1's coordinates
-        f0, cell0 = self._embed(pc0, x.batch0)
-        f1, cell1 = self._embed(x.pc1, x.batch1)
+        f0, cell0 = self._embed(pc0, x.batch0, x.ground_z)
+        f1, cell1 = self._embed(x.pc1, x.batch1, x.ground_z)
         d = f0.shape[1]
         bev = torch.cat(
             [scatter_mean(f0, cell0, b * g * g), scatter_mean(f1, cell1, b * g * g)], dim=1
@@ -135,7 +144,11 @@ class SemanticFlowNet(nn.Module):
             extra = self.correlation_in(self.correlation(bev[:, :d], bev[:, d:]))
         ctx = self.encoder(bev, extra).permute(0, 2, 3, 1).reshape(b * g * g, -1)
 
-        vox, n_vox = voxel_ids(pc0, x.batch0, cfg.voxel_m)
+        grid_pts = pc0
+        if cfg.height_ref == "ground" and x.ground_z is not None:
+            # voxel layers start at the ground too, so a shifted frame groups alike
+            grid_pts = pc0 - F.pad(x.ground_z[x.batch0, None], (2, 0))
+        vox, n_vox = voxel_ids(grid_pts, x.batch0, cfg.voxel_m)
         first = torch.full((n_vox,), len(pc0), dtype=torch.long, device=pc0.device)
         first = first.scatter_reduce(0, vox, torch.arange(len(pc0), device=pc0.device), "amin")
         h_v = self.to_voxel_state(ctx[cell0[first]])  # each voxel reads its pillar's context

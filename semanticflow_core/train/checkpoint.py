@@ -77,8 +77,13 @@ def load_checkpoint(path: str | Path, preset: str | None = None) -> dict[str, An
 
 def checkpoint_config(state: dict[str, Any], path: str | Path) -> TrainConfig:
     """The TrainConfig a loaded checkpoint holds; a damaged one is an error naming ``path``."""
+    config = state["config"]
+    model = config.get("model")
+    if isinstance(model, dict) and "height_ref" not in model:
+        # made before heights were taken from the ground: the network saw raw ego z
+        config = {**config, "model": {**model, "height_ref": "ego"}}
     try:
-        return TrainConfig.from_dict(state["config"], source=str(path))
+        return TrainConfig.from_dict(config, source=str(path))
     except InputError as e:
         raise InputError(path, f"its config: {e}") from None
     except TypeError as e:

@@ -39,6 +39,12 @@ class TrainConfig(Config):
         "upper bound from the self-supervised weights); its network config must be this "
         "one's. Empty: random weights from seed",
     )
+    data_shares: tuple[float, ...] = param(
+        (),
+        "the share of training pairs drawn from each --data root, in order (e.g. 0.7 0.3 "
+        "for simulated and real scenes); empty: the roots' pairs pooled, each pair as "
+        "likely as any other, so a source with few pairs is rarely seen",
+    )
     steps: int = param(300, "optimizer steps", lo=1, hi=10**8)
     batch_size: int = param(2, "frame pairs per step (per process under DDP)", lo=1, hi=256)
     lr: float = param(2e-3, "Adam learning rate (peak, after the warm-up)", lo=1e-7, hi=1.0)
@@ -95,6 +101,13 @@ class TrainConfig(Config):
     coarse: CoarseConfig = dataclasses.field(
         default_factory=CoarseConfig, metadata={"doc": "pseudo-labels"}
     )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if any(not (w >= 0) for w in self.data_shares) or (
+            self.data_shares and sum(self.data_shares) <= 0
+        ):
+            raise InputError("TrainConfig.data_shares", "shares must be >= 0, not all 0")
 
 
 def _ablation(loss: str) -> TrainConfig:

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from ..coarse.config import CoarseConfig
-from ..coarse.ground import ground_mask
+from ..coarse.ground import ground_height, ground_mask
 from ..coarse.labels_file import default_labels_path, open_labels, up_to_date, write_labels
 from ..coarse.pipeline import label_scene
 from ..data.scene import Scene, distinct_names
@@ -41,6 +41,7 @@ class TrainSample:
     smc: SmcGraph | None = None  # L_SMC's neighbour graph of pc0, built once per pair
     cluster_target: np.ndarray | None = None  # (N, 3) SeFlow's cluster-flow targets
     cluster_has: np.ndarray | None = None  # (N,) bool: the point has a target
+    ground_z: float = 0.0  # frame t+1's ground height (coarse.ground.ground_height)
 
 
 def prepare_labels(
@@ -136,6 +137,7 @@ class TrainingPairs(torch.utils.data.Dataset):
                 f0.valid_flow_mask()[k0],
                 None if f0.instance_id is None else f0.instance_id[k0],
                 None if f0.category is None else f0.category[k0] > 0,
+                ground_z=ground_height(f1.points, g1),
             )
         ego = lab0.ego_motion if lab0.ego_motion is not None else np.eye(4)
         pc0, pc1 = f0.points[k0], f1.points[k1]
@@ -161,6 +163,7 @@ class TrainingPairs(torch.utils.data.Dataset):
             smc=smc,
             cluster_target=target,
             cluster_has=has,
+            ground_z=ground_height(f1.points, g1),
         )
 
 
@@ -179,6 +182,7 @@ def pack(samples: list[TrainSample], device: torch.device | str = "cpu"):
         t(np.concatenate([s.pc1 for s in samples])),
         batch1.to(device),
         t(np.stack([s.ego_motion for s in samples])),
+        t([float(s.ground_z) for s in samples]),
     )
     ego_flow = mb.ego_flow()
     inputs, offset = [], 0

@@ -15,6 +15,7 @@ rank ended with identical weights).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -28,7 +29,7 @@ import torch
 import torch.distributed as dist
 
 from ..atomic import atomic_path
-from ..data.scene import pooled_scene_files
+from ..data.scene import pooled_scene_files, scene_files
 from ..errors import InputError
 from ..losses.terms import loss_terms, total
 from ..model.network import SemanticFlowNet
@@ -73,12 +74,42 @@ def lr_factor(cfg: TrainConfig, step: int) -> float:
     return cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * done))
 
 
+class PairStream:
+    """The g-th pair of the global training stream, as a function of (seed, g) alone.
+
+    Without shares, :func:`sample_index` over all pairs. With ``shares`` (one per source,
+    ``sources[k]`` the source of pair k), pair g's source is drawn with those
+    probabilities, then the pair is the source's own permutation stream at g: a 20-pair
+    real sequence beside 448 simulated pairs gets the share asked for, not 4 %."""
+
+    def __init__(self, seed: int, sources: list[int], shares: tuple[float, ...] = ()):
+        self.seed, self.n = seed, len(sources)
+        self.members: list[list[int]] = []
+        self.cum = None
+        if shares:
+            self.members = [
+                [k for k, s in enumerate(sources) if s == j] for j in range(len(shares))
+            ]
+            w = torch.tensor([x if m else 0.0 for x, m in zip(shares, self.members, strict=True)])
+            if w.sum() <= 0:
+                raise InputError("--data-share", "every source with a share has no pairs")
+            self.cum = torch.cumsum(w / w.sum(), 0)
+
+    def __call__(self, g: int) -> int:
+        if self.cum is None:
+            return sample_index(self.seed, g, self.n)
+        u = torch.rand(1, generator=torch.Generator().manual_seed(self.seed * 7919 + g)).item()
+        j = min(int(torch.searchsorted(self.cum, torch.tensor([u]))[0]), len(self.cum) - 1)
+        m = self.members[j]
+        return m[sample_index(self.seed + 104_729 * (j + 1), g, len(m))]
+
+
 class StepBatches(torch.utils.data.Sampler):
-    """The pair indices of each step from ``start`` on (see :func:`sample_index`), so a
+    """The pair indices of each step from ``start`` on (see :class:`PairStream`), so a
     DataLoader's workers prefetch exactly the pairs the loop would read itself."""
 
-    def __init__(self, cfg: TrainConfig, n: int, start: int, world: int, rank: int):
-        self.cfg, self.n, self.start, self.world, self.rank = cfg, n, start, world, rank
+    def __init__(self, cfg: TrainConfig, stream: PairStream, start: int, world: int, rank: int):
+        self.cfg, self.stream, self.start, self.world, self.rank = cfg, stream, start, world, rank
 
     def __len__(self) -> int:
         return self.cfg.steps - self.start
@@ -87,7 +118,7 @@ class StepBatches(torch.utils.data.Sampler):
         b = self.cfg.batch_size
         for step in range(self.start, self.cfg.steps):
             first = step * b * self.world + self.rank * b
-            yield [sample_index(self.cfg.seed, first + j, self.n) for j in range(b)]
+            yield [self.stream(first + j) for j in range(b)]
 
 
 def train(
@@ -133,7 +164,14 @@ def train(
     # Read before the labels and the cache are built, so a bad --init fails at once.
     init = initial_weights(cfg) if cfg.init and not resume else None
 
-    scenes = pooled_scene_files(_paths(data))
+    roots = _paths(data)
+    scenes = pooled_scene_files(roots)
+    if cfg.data_shares and len(cfg.data_shares) != len(roots):
+        raise InputError(
+            "--data-share", f"{len(cfg.data_shares)} shares for {len(roots)} --data roots"
+        )
+    # the source (--data root) of each scene, in pooled order
+    scene_source = [j for j, r in enumerate(roots) for _ in scene_files(r)]
     val_scenes = pooled_scene_files(_paths(val_data)) if val_data and cfg.val_every else []
     select = f"val/{cfg.select_by}"
     best = best_so_far(run_dir / "metrics.jsonl", select, start) if resume else None
@@ -171,7 +209,13 @@ def train(
     loss_value = float("nan")
     loader = torch.utils.data.DataLoader(
         dataset,
-        batch_sampler=StepBatches(cfg, len(dataset), start, world, rank),
+        batch_sampler=StepBatches(
+            cfg,
+            PairStream(cfg.seed, [scene_source[k] for k, _ in dataset.index], cfg.data_shares),
+            start,
+            world,
+            rank,
+        ),
         collate_fn=list,
         num_workers=cfg.workers,
         prefetch_factor=2 if cfg.workers else None,
@@ -267,7 +311,10 @@ def initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor]:
     """The weights of ``cfg.init``, refused unless its network is ``cfg.model``."""
     state = load_checkpoint(cfg.init)
     theirs = checkpoint_config(state, cfg.init).model
-    if theirs != cfg.model:
+    # where heights are measured from changes no weight's shape: a tiny.pt made with raw
+    # ego z starts a run that measures them from the ground (on the simulator's scenes,
+    # whose ground is at z = 0, the two read the same)
+    if dataclasses.replace(theirs, height_ref=cfg.model.height_ref) != cfg.model:
         raise InputError(cfg.init, "its network is not the one this run trains (--init)")
     return state["model"]
 

@@ -31,6 +31,7 @@ from .config import TrainConfig
 def cache_folder(run_dir: Path, cfg: TrainConfig, scenes) -> Path:
     """``RUN_DIR/pairs-<digest>`` for this config and these (open) scenes."""
     key = {
+        "format": 2,  # 2: samples carry ground_z
         "data": cfg.data.to_dict(),
         "loss": cfg.loss.to_dict(),
         "coarse": cfg.coarse.to_dict(),

@@ -25,6 +25,14 @@ def register(sub) -> None:
         required=True,
         help="scene files or folders of them (pooled)",
     )
+    t.add_argument(
+        "--data-share",
+        type=float,
+        nargs="+",
+        metavar="SHARE",
+        help="the share of training pairs drawn from each --data root, in order (e.g. "
+        "--data sim/ kitti.h5 --data-share 0.7 0.3); default: every pair alike",
+    )
     t.add_argument("--preset", default="tiny", help=f"one of: {', '.join(PRESETS)}")
     t.add_argument("--config", type=Path, help="a TrainConfig as JSON (instead of --preset)")
     t.add_argument("--out", type=Path, required=True, help="run folder")
@@ -77,6 +85,14 @@ def register(sub) -> None:
         "--refine",
         choices=("rigid",),
         help="rigid: replace each moving instance's flow by an ICP fit seeded by it",
+    )
+    i.add_argument(
+        "--gate",
+        choices=("off", "foreground", "instance"),
+        default="off",
+        help="do no harm: keep the network's residual flow only where its mask head calls "
+        "the point foreground, or on its moving instances; elsewhere the ego flow "
+        "(docs/model.md; default %(default)s)",
     )
     add_drop_invalid(i)
     i.set_defaults(func=infer, outputs=("out",))
@@ -138,6 +154,8 @@ def _config(args: argparse.Namespace):
         cfg = dataclasses.replace(cfg, steps=args.steps)
     if getattr(args, "init", None) is not None:
         cfg = dataclasses.replace(cfg, init=str(args.init))
+    if getattr(args, "data_share", None) is not None:
+        cfg = dataclasses.replace(cfg, data_shares=tuple(args.data_share))
     if getattr(args, "val_every", None) is not None:
         cfg = dataclasses.replace(cfg, val_every=args.val_every)
     elif getattr(args, "val", None) is not None and not cfg.val_every:
@@ -211,6 +229,7 @@ def infer(args: argparse.Namespace) -> int:
     import json
 
     from semanticflow_core.data import open_scene
+    from semanticflow_core.model.gate import GateConfig
     from semanticflow_core.model.infer import infer_scene
     from semanticflow_core.model.instances import InstanceConfig
     from semanticflow_core.model.refine import RefineConfig
@@ -236,12 +255,14 @@ def infer(args: argparse.Namespace) -> int:
                     "scene": scene.path.name,
                     "kind": "semanticflow-predictions",
                     "refine": args.refine or "none",
+                    "gate": args.gate,
                     "instances": json.dumps(InstanceConfig().to_dict()),
                 },
                 device=args.device,
                 progress=bar,
                 coarse=cfg.coarse,
                 refine=RefineConfig() if args.refine == "rigid" else None,
+                gate=GateConfig(mode=args.gate),
             )
         finally:
             bar.close()

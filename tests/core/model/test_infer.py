@@ -104,3 +104,53 @@ def test_written_instances_group_the_mask_heads_foreground(sim_scene, tmp_path):
     full = np.zeros(len(inst), np.float32)
     full[p.seen] = p_fg
     np.testing.assert_allclose(score[k], full[k].mean(), rtol=1e-5)
+
+
+def _shifted(pair, dz):
+    """The pair with every point dz higher in its ego frame, poses to match."""
+    from semanticflow_core.data.frame import FramePair
+    from semanticflow_core.geometry import make_se3
+
+    up = make_se3(np.eye(3), np.array([0.0, 0.0, dz]))  # shifted ego <- ego
+    f = [
+        dataclasses.replace(
+            fr,
+            points=(fr.points + np.float32([0, 0, dz])).astype(np.float32),
+            pose=fr.pose @ inv_se3(up),
+        )
+        for fr in (pair.frame0, pair.frame1)
+    ]
+    return FramePair.from_frames(*f)
+
+
+@pytest.mark.parametrize("ref", ["ground", "ego"])
+def test_a_vertically_shifted_pair_gets_the_same_flow(sim_scene, ref):
+    """Heights from the ground: the same street 2 m lower or 1.7 m higher in the ego frame
+    (the real AV2 pair's ground is 1.67 m off its origin) gets the same flow within 1 cm;
+    measured from the ego origin (checkpoints made before height_ref), it does not."""
+    torch.manual_seed(0)
+    net = SemanticFlowNet(dataclasses.replace(MODEL_PRESETS["tiny"], height_ref=ref)).eval()
+    for p in net.flow_head.parameters():  # an untrained head would give F_ego everywhere
+        torch.nn.init.normal_(p, std=0.2)
+    from semanticflow_core.coarse.ground import ground_mask
+    from semanticflow_core.data.frame import FramePair
+
+    with open_scene(sim_scene) as scene:
+        pair = scene.pair(0)
+    # a stored ground mask, as AV2 scenes have (the grid fallback's own is shift-invariant
+    # up to float rounding at its 0.25 m edge)
+    fixed = [
+        dataclasses.replace(f, ground_mask=ground_mask(f, CoarseConfig().ground))
+        for f in (pair.frame0, pair.frame1)
+    ]
+    pair = FramePair.from_frames(*fixed)
+    base = predict_pair(net, pair, 32.0, True)
+    worst = 0.0
+    for dz in (-2.0, 1.7):
+        moved = predict_pair(net, _shifted(pair, dz), 32.0, True)
+        assert np.array_equal(moved.seen, base.seen)  # the scene's ground mask, unshifted
+        worst = max(worst, float(np.abs(moved.flow - base.flow).max()))
+    if ref == "ground":
+        assert worst < 0.01
+    else:
+        assert worst > 0.02  # the flow depended on the frame's height

@@ -13,7 +13,7 @@ from semanticflow_core.errors import InputError
 from semanticflow_core.losses.config import PRESETS as LOSSES
 from semanticflow_core.train.checkpoint import load_checkpoint, load_model
 from semanticflow_core.train.config import PRESETS
-from semanticflow_core.train.loop import sample_index, train
+from semanticflow_core.train.loop import PairStream, sample_index, train
 
 FAST = dataclasses.replace(
     PRESETS["tiny"],
@@ -145,6 +145,24 @@ def test_data_order_is_a_function_of_seed_and_position():
     order = [sample_index(7, g, 5) for g in range(10)]
     assert sorted(order[:5]) == [0, 1, 2, 3, 4] and sorted(order[5:]) == [0, 1, 2, 3, 4]
     assert order == [sample_index(7, g, 5) for g in range(10)]
+
+
+def test_sources_get_their_shares_however_many_pairs_they_hold():
+    # 95 simulated pairs (source 0) and 5 real ones (source 1): pooled, the real ones
+    # would be 5 % of the stream; with shares 0.7 / 0.3 they are 30 %
+    sources = [0] * 95 + [1] * 5
+    stream = PairStream(3, sources, (0.7, 0.3))
+    picks = [stream(g) for g in range(4000)]
+    real = [k for k in picks if sources[k] == 1]
+    assert abs(len(real) / len(picks) - 0.3) < 0.03
+    assert sorted(set(real)) == [95, 96, 97, 98, 99]  # every real pair, nothing else
+    assert picks == [PairStream(3, sources, (0.7, 0.3))(g) for g in range(4000)]  # resumable
+    pooled = PairStream(3, sources)
+    assert [pooled(g) for g in range(20)] == [sample_index(3, g, 100) for g in range(20)]
+    # a share on a source with no pairs goes to the others
+    assert {sources[PairStream(3, [0] * 10, (0.5, 0.5))(g)] for g in range(50)} == {0}
+    with pytest.raises(InputError, match="shares must be >= 0"):
+        dataclasses.replace(FAST, data_shares=(1.0, -0.5))
 
 
 def test_validation_lines_and_best_checkpoint(data, tmp_path):
