@@ -1,20 +1,27 @@
-"""Real data, do no harm: a checkpoint on the Argoverse 2 pair and the KITTI sweeps of
-``../shared/data`` (never trained or tuned on).
+"""Real data, do no harm: a checkpoint on KITTI sweeps (poses, no flow labels) and the
+Argoverse 2 pair (flow labels) of ``../shared/data``, never trained or tuned on.
 
-AV2 (flow labels): the paper's Tables 1 and 2 on the pair — ego motion only, ICP-Flow-style,
-the network raw and rigidly refined; its instances and mask argmax, coarse
-labels and DBSCAN for segmentation — and the targets BS ≤ 0.02 and FD ≤ ½ of ego-only's
-FD. KITTI (poses, no labels): per pair, the
-median over the non-ground points the network sees of |F − F_ego| with F_ego from KITTI's
-poses, against ICP-Flow-style in the same run; target median ≤ 0.03 m. A few moving
-objects cannot move a median, so it measures the flow added to static background.
+KITTI: the harm scores of :mod:`semanticflow_core.eval.harm` per pair and pooled, for the
+network raw, rigidly refined (``infer --refine rigid``) and ICP-Flow-style, against
+F_ego from KITTI's poses, with the coarse ψ of the whole converted sequence (default
+CoarseConfig; ψ needs the frames around a pair, so every frame is labelled whatever
+``--frames`` says). Target: on the held-out frames 20–29 (pairs 20..28), the share of the
+non-ground points outside ψ with ‖F − F_ego‖ > 0.1 m is ≤ 1 %.
 
-Usage: python benchmarks/bench_real.py [--checkpoint checkpoints/tiny.pt]
+AV2: BS, FS and FD of ego motion only, ICP-Flow-style and the network; then BS and FD
+with the whole pair shifted vertically by −2, −1, +1 and +2 m (both frames' points, the
+poses, the sensor pose and the stored ego motion move with it; the scene's ground mask
+and flow labels stay). Targets: the network's BS ≤ 0.01 at every shift, and its FD ≤
+ICP-Flow-style's FD in the same run (at every shift).
+
+Usage: python benchmarks/bench_real.py [--checkpoint checkpoints/tiny.pt] [--frames 20:29]
+    [--kitti SEQ_DIR] [--av2 LOG_DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import tempfile
 import warnings
@@ -28,110 +35,210 @@ os.environ.setdefault("GLOG_minloglevel", "2")
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 AV2 = SHARED / "av2" / "sensor" / "val" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede"
 KITTI = SHARED / "kitti" / "odometry" / "sequences" / "00"
+#: The KITTI pairs held out from every tuning: frames 20–29.
+HELD_OUT = range(20, 29)
+KITTI_TARGET = 0.01  # share of static-by-ψ points with d > 0.1 m
+AV2_BS_TARGET = 0.01
+SHIFTS_M = (-2.0, -1.0, 1.0, 2.0)
+METHODS = {
+    "semanticflow": "SF raw",
+    "semanticflow_gated": "SF gated",
+    "semanticflow_rigid": "SF + rigid",
+    "icpflow": "ICP-Flow",
+}
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x != x else f"{100 * x:.2f} %"
+
+
+def _harm_row(name, h) -> list:
+    inst = "n/a" if h.instances is None else len(h.instances)
+    shares = [h.share_above(t) for t in h.thresholds_m]
+    return [name, h.points, h.median_m, h.high_m, *shares, h.static.points, h.static_share, inst]
+
+
+def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
+    from semanticflow_core.baselines.icp_flow import icp_flow
+    from semanticflow_core.coarse.config import CoarseConfig
+    from semanticflow_core.coarse.pipeline import label_scene
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.data.kitti import convert_kitti
+    from semanticflow_core.data.scene_range import parse_frames
+    from semanticflow_core.eval.harm import HarmConfig, pair_harm, pool_harm
+    from semanticflow_core.model.gate import GateConfig
+    from semanticflow_core.model.infer import gated_flow, predict_pair, refined_flow
+    from semanticflow_core.model.refine import RefineConfig
+
+    hcfg = HarmConfig()
+    gate = GateConfig(mode="foreground")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "kitti.h5"
+        convert_kitti(seq, path)
+        with open_scene(path) as scene:
+            pairs = parse_frames(frames, scene.num_pairs, "--frames")
+            labels = list(label_scene(scene, CoarseConfig()))
+            per: dict[str, list] = {m: [] for m in METHODS}
+            for i in pairs:
+                pair = scene.pair(i)
+                f0, f1 = pair.frame0, pair.frame1
+                g0, g1 = labels[i].ground, labels[i + 1].ground
+                psi = labels[i].dufo
+                p = predict_pair(model, pair, cfg.data.range_m, cfg.data.remove_ground)
+                flows = {
+                    "semanticflow": (p.flow, p.instance),
+                    "semanticflow_gated": (gated_flow(pair, p, gate), p.instance),
+                    "semanticflow_rigid": (refined_flow(pair, p, RefineConfig()), p.instance),
+                    "icpflow": (icp_flow(f0.points, f1.points, pair.ego_motion, g0, g1), None),
+                }
+                ego = pair.ego_flow()
+                for m, (flow, inst) in flows.items():
+                    per[m].append(pair_harm(f0.points, flow, ego, g0, psi, inst, hcfg))
+    t = hcfg.harm_threshold_m
+    header = ["pair", "points", "median d (m)", f"p{hcfg.high_percentile:g} d (m)"]
+    header += [f"d > {x:g} m" for x in hcfg.deviation_thresholds_m]
+    header += ["static by ψ", f"static d > {t:g} m", "instances on static"]
+    pooled = {m: pool_harm(per[m], hcfg, list(pairs)) for m in METHODS}
+    for m, label in METHODS.items():
+        rows = [_harm_row(i, h) for i, h in zip(pairs, per[m], strict=True)]
+        rows.append(_harm_row("pooled", pooled[m]))
+        table(
+            f"KITTI {seq.name}, pairs {pairs.start}..{pairs.stop - 1}: {label}, "
+            f"d = ‖F − F_ego(poses)‖ over non-ground points in the 70 m box, {name}",
+            header,
+            rows,
+        )
+    any_h = pooled["semanticflow"]
+    band_rows = []
+    for kind in ("range", "height"):
+        for k, b in enumerate(getattr(any_h, f"{kind}_bands")):
+            row = [f"{kind} {b.label}", b.points]
+            row += [getattr(pooled[m], f"{kind}_bands")[k].share for m in METHODS]
+            band_rows.append(row)
+    table(
+        f"KITTI {seq.name}, pooled: share of the points ψ calls static with d > {t:g} m, by band",
+        ["band", "static points", *METHODS.values()],
+        [["all", any_h.static.points, *(pooled[m].static_share for m in METHODS)], *band_rows],
+    )
+    inst = [
+        (m, x) for m in ("semanticflow", "semanticflow_rigid") for x in pooled[m].instances[:10]
+    ]
+    if inst:
+        table(
+            f"KITTI, pooled: predicted moving instances mostly on points ψ calls static, the 10 "
+            f"largest of {len(pooled['semanticflow'].instances)} (the same instances refined)",
+            ["method", "pair", "instance", "points", "static share", "mean d (m)"],
+            [
+                [METHODS[m], x.pair, x.instance_id, x.points, x.static_share, x.mean_deviation_m]
+                for m, x in inst
+            ],
+        )
+    else:
+        print("\nKITTI: no predicted moving instance lies mostly on points ψ calls static")
+    held = [k for k, i in enumerate(pairs) if i in HELD_OUT]
+    if not held:
+        print("\nKITTI target: not scored (--frames selects none of the pairs 20..28)")
+        return
+    share = {m: pool_harm([per[m][k] for k in held], hcfg).static_share for m in METHODS}
+    sf = share["semanticflow"]
+    print(
+        f"\nKITTI target: frames 20–29 ({len(held)} of their 9 pairs), share of non-ground "
+        f"points outside ψ with d > {t:g} m: SF raw {_pct(sf)} "
+        f"(≤ {_pct(KITTI_TARGET)}: {'met' if sf <= KITTI_TARGET else 'MISSED'}); "
+        f"SF gated {_pct(share['semanticflow_gated'])}, "
+        f"SF + rigid {_pct(share['semanticflow_rigid'])}, ICP-Flow {_pct(share['icpflow'])}"
+    )
+
+
+def shifted_scene(src: Path, out: Path, dz: float) -> Path:
+    """A copy of scene ``src`` with the ego origin moved by ``-dz``: every point up by
+    ``dz``; poses, sensor pose and stored ego motion changed to match, so the world and the
+    flow labels stay where they were. The ground mask is the stored one."""
+    from semanticflow_core.data import SceneWriter, open_scene
+    from semanticflow_core.geometry import inv_se3
+
+    S = np.eye(4)
+    S[2, 3] = dz  # ego' <- ego
+    with open_scene(src) as scene, SceneWriter(out, attrs=scene.attrs) as w:
+        for i in range(len(scene)):
+            f = scene.frame(i)
+            em = scene.ego_motion(i)
+            w.add(
+                dataclasses.replace(
+                    f,
+                    points=f.points + np.array([0, 0, dz], np.float32),
+                    pose=None if f.pose is None else f.pose @ inv_se3(S),
+                    sensor_pose=S if f.sensor_pose is None else S @ f.sensor_pose,
+                ),
+                ego_motion=None if em is None else S @ em @ inv_se3(S),
+            )
+    return out
+
+
+def av2(log: Path, model, cfg, name: str) -> None:
+    from semanticflow_core.bench.run import run_bench
+    from semanticflow_core.data.av2 import convert_av2
+
+    methods = ["ego", "icpflow", "semanticflow", "semanticflow_gated"]
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp) / "av2.h5"
+        convert_av2(log, base)
+        runs = {0.0: {r.name: r.row() for r in run_bench([base], methods, model, cfg)}}
+        for dz in SHIFTS_M:
+            scene = shifted_scene(base, Path(tmp) / f"av2_{dz:+g}.h5", dz)
+            runs[dz] = {r.name: r.row() for r in run_bench([scene], methods, model, cfg)}
+    rows = runs[0.0]
+    table(
+        f"AV2 pair: scene flow of {name} (EPE in m, 70 m box, ground excluded)",
+        ["method", "BS", "FS", "FD", "3-way", "dynamic IoU"],
+        [
+            [m, *(rows[m][k] for k in ("bs", "fs", "fd", "three_way", "dynamic_iou"))]
+            for m in methods
+        ],
+    )
+    shift_cols = [("semanticflow", "bs"), ("semanticflow", "fd")]
+    shift_cols += [("semanticflow_gated", "bs"), ("semanticflow_gated", "fd")]
+    shift_cols += [("icpflow", "bs"), ("icpflow", "fd"), ("ego", "fd")]
+    table(
+        "AV2 pair shifted vertically (m): BS and FD (EPE in m)",
+        ["shift", "SF BS", "SF FD", "gated BS", "gated FD", "ICP-Flow BS", "ICP-Flow FD", "ego FD"],
+        [[f"{dz:+g}", *(r[m][k] for m, k in shift_cols)] for dz, r in sorted(runs.items())],
+    )
+    worst_bs = max(r["semanticflow"]["bs"] for r in runs.values())
+    fd_ok = all(r["semanticflow"]["fd"] <= r["icpflow"]["fd"] for r in runs.values())
+    worst_gap = max(r["semanticflow"]["fd"] - r["icpflow"]["fd"] for r in runs.values())
+    g_bs = max(r["semanticflow_gated"]["bs"] for r in runs.values())
+    g_gap = max(r["semanticflow_gated"]["fd"] - r["icpflow"]["fd"] for r in runs.values())
+    print(f"\nAV2, gated: worst BS {g_bs:.4f}, worst FD − ICP-Flow FD {g_gap:+.4f}")
+    print(
+        f"\nAV2 targets: SF BS ≤ {AV2_BS_TARGET} at every shift: worst {worst_bs:.4f} "
+        f"({'met' if worst_bs <= AV2_BS_TARGET else 'MISSED'}); SF FD ≤ ICP-Flow FD at every "
+        f"shift: worst SF − ICP-Flow {worst_gap:+.4f} ({'met' if fd_ok else 'MISSED'})"
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", type=Path, default=Path("checkpoints/tiny.pt"))
+    ap.add_argument("--kitti", type=Path, default=KITTI, help="a KITTI odometry sequence")
+    ap.add_argument("--av2", type=Path, default=AV2, help="an AV2 sensor log")
+    ap.add_argument("--frames", help="A:B, the KITTI pairs to score (default: all)")
     args = ap.parse_args()
-    if not AV2.is_dir() or not KITTI.is_dir():
-        raise SystemExit(f"bench_real: the shared data is absent ({SHARED})")
+    for what, path in (("--kitti", args.kitti), ("--av2", args.av2)):
+        if not path.is_dir():
+            raise SystemExit(f"bench_real: {what} {path}: no such folder (the shared data?)")
 
-    from semanticflow_core.baselines.icp_flow import icp_flow
-    from semanticflow_core.bench.run import run_bench
-    from semanticflow_core.coarse.config import GroundConfig
-    from semanticflow_core.coarse.ground import ground_mask
-    from semanticflow_core.data import open_scene
-    from semanticflow_core.data.av2 import convert_av2
-    from semanticflow_core.data.kitti import convert_kitti
-    from semanticflow_core.model.infer import predict_pair, refined_flow
-    from semanticflow_core.model.refine import RefineConfig
+    from semanticflow_core.errors import InputError
     from semanticflow_core.train.checkpoint import load_model
 
     warnings.simplefilter("ignore")
-    model, cfg, state = load_model(args.checkpoint)
-    name = f"{args.checkpoint.name} ({cfg.preset}, {state['step']} steps)"
-    with tempfile.TemporaryDirectory() as tmp:
-        av2, kitti = Path(tmp) / "av2.h5", Path(tmp) / "kitti.h5"
-        convert_av2(AV2, av2)
-        convert_kitti(KITTI, kitti)
-
-        methods = [
-            "ego",
-            "icpflow",
-            "semanticflow",
-            "semanticflow_rigid",
-            "semanticflow_argmax",
-            "coarse",
-            "dbscan",
-        ]
-        rows = {r.name: r.row() for r in run_bench([av2], methods, model, cfg)}
-        flow = [m for m in methods if "three_way" in rows[m]]
-        table(
-            f"AV2 pair, Table 1: scene flow of {name} (EPE in m)",
-            ["method", "BS", "FS", "FD", "3-way", "dynamic IoU", "FD / ego FD"],
-            [
-                [
-                    m,
-                    *(rows[m][k] for k in ("bs", "fs", "fd", "three_way", "dynamic_iou")),
-                    rows[m]["fd"] / rows["ego"]["fd"],
-                ]
-                for m in flow
-            ],
-        )
-        seg = [m for m in methods if "pq" in rows[m]]
-        table(
-            "AV2 pair, Table 2: moving-object segmentation (IoU ≥ 0.5)",
-            ["method", "PQ", "F1", "precision", "recall"],
-            [[m, *(rows[m][k] for k in ("pq", "f1", "precision", "recall"))] for m in seg],
-        )
-        sf = rows["semanticflow"]
-        print(
-            f"\nAV2 targets: BS {sf['bs']:.4f} (≤ 0.02: {'met' if sf['bs'] <= 0.02 else 'MISSED'}),"
-            f" FD {sf['fd']:.4f} against ½ ego {rows['ego']['fd'] / 2:.4f}"
-            f" ({'met' if sf['fd'] <= rows['ego']['fd'] / 2 else 'MISSED'})"
-        )
-
-        out, medians = [], {"semanticflow": [], "semanticflow_rigid": [], "icpflow": []}
-        with open_scene(kitti) as scene:
-            for i, pair in enumerate(scene.pairs()):
-                p = predict_pair(model, pair, cfg.data.range_m, cfg.data.remove_ground)
-                f0 = pair.frame0
-                ego = pair.ego_flow()
-                g0 = ground_mask(f0, GroundConfig())
-                g1 = ground_mask(pair.frame1, GroundConfig())
-                sel = p.seen & ~g0
-                flows = {
-                    "semanticflow": p.flow,
-                    "semanticflow_rigid": refined_flow(pair, p, RefineConfig()),
-                    "icpflow": icp_flow(f0.points, pair.frame1.points, pair.ego_motion, g0, g1),
-                }
-                row = [i, int(sel.sum())]
-                for k, fl in flows.items():
-                    d = np.linalg.norm(fl[sel] - ego[sel], axis=1)
-                    medians[k].append(float(np.median(d)))
-                    row += [float(np.median(d)), float(np.percentile(d, 90))]
-                out.append(row)
-        table(
-            f"KITTI 00 sweeps 0-5: |F − F_ego(poses)| on non-ground points (m), {name}",
-            [
-                "pair",
-                "points",
-                "SF median",
-                "SF p90",
-                "SF+rigid median",
-                "SF+rigid p90",
-                "ICP-Flow median",
-                "ICP-Flow p90",
-            ],
-            out,
-        )
-        worst = max(medians["semanticflow"])
-        print(
-            f"\nKITTI target: worst pair median {worst:.4f} m "
-            f"(≤ 0.03: {'met' if worst <= 0.03 else 'MISSED'}); "
-            f"ICP-Flow-style worst median {max(medians['icpflow']):.4f} m"
-        )
+    try:
+        model, cfg, state = load_model(args.checkpoint)
+        name = f"{args.checkpoint.name} ({cfg.preset}, {state['step']} steps)"
+        kitti(args.kitti, args.frames, model, cfg, name)
+        av2(args.av2, model, cfg, name)
+    except InputError as e:
+        raise SystemExit(f"bench_real: {e}") from None
 
 
 if __name__ == "__main__":

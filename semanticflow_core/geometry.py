@@ -69,3 +69,20 @@ def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a rotation matrix in degrees (geodesic distance to identity)."""
     c = (np.trace(R[:3, :3]) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def ground_height(
+    points: np.ndarray, ground: np.ndarray, radius_m: float = 20.0, percentile: float = 5.0
+) -> float:
+    """A frame's ground height (m): the median z of its ground points within ``radius_m``
+    horizontally, else of all its ground points, else the ``percentile`` of every point's
+    z (0 for an empty frame). Every branch moves with a vertical shift of the frame, which
+    is what makes heights above it independent of where the ego origin sits (the network's
+    f⁰ and the harm scores' height bands both measure from it)."""
+    if len(points) == 0:
+        return 0.0
+    z = points[:, 2]
+    if ground.any():
+        near = ground & (np.hypot(points[:, 0], points[:, 1]) <= radius_m)
+        return float(np.median(z[near] if near.any() else z[ground]))
+    return float(np.percentile(z, percentile))

@@ -2,8 +2,9 @@
 with the run time per frame beside the accuracy.
 
 Flow methods: ``ego`` (ego motion only), ``nsfp``, ``icpflow``, ``semanticflow`` (needs a
-checkpoint) and ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
-rigid``). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
+checkpoint), ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
+rigid``) and ``semanticflow_gated`` (its residual kept on its foreground only, ``infer
+--gate foreground``). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
 ``ward``, ``semanticflow`` (the mask head's foreground grouped by distance and flow,
 :mod:`..model.instances`) and ``semanticflow_argmax`` (the paper's l̂ = argmax m). Flow
 is scored by the 3-way EPE and dynamic IoU, segmentation against the moving objects,
@@ -36,7 +37,7 @@ from ..eval.scoring import score_pair
 from ..eval.segmentation import binary_counts
 from .methods import FLOW_METHODS, SEG_METHODS
 
-MODEL_METHODS = ("semanticflow", "semanticflow_rigid", "semanticflow_argmax")
+MODEL_METHODS = ("semanticflow", "semanticflow_rigid", "semanticflow_gated", "semanticflow_argmax")
 
 
 @dataclass
@@ -155,7 +156,8 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
         return None, dbscan_instances(f0.points, ground0), None
     if m == "ward":
         return None, ward_instances(f0.points, ground0), None
-    from ..model.infer import predict_pair, refined_flow
+    from ..model.gate import GateConfig
+    from ..model.infer import gated_flow, predict_pair, refined_flow
     from ..model.refine import RefineConfig
 
     ego = pair.ego_motion if pair.ego_motion is not None or coarse is None else coarse.ego_motion
@@ -169,6 +171,8 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
     )
     if m == "semanticflow_rigid":
         return refined_flow(pair, p, RefineConfig()), None, None
+    if m == "semanticflow_gated":
+        return gated_flow(pair, p, GateConfig(mode="foreground")), None, None
     if m == "semanticflow_argmax":
         return None, p.label, p.score
     return p.flow, p.instance, p.instance_score

@@ -26,23 +26,6 @@ from ..geometry import inv_se3, transform_points
 from ..trace import Trace
 from .config import GroundConfig
 
-#: Ground points within this horizontal range set a frame's ground height.
-GROUND_HEIGHT_RADIUS_M = 20.0
-
-
-def ground_height(points: np.ndarray, ground: np.ndarray) -> float:
-    """A frame's ground height (m): the median z of its ground points within
-    ``GROUND_HEIGHT_RADIUS_M``, else of all its ground points, else the 5th percentile of
-    every point's z (0 for an empty frame). Every branch moves with a vertical shift of the
-    frame, which is what makes heights above it independent of where the ego origin sits."""
-    if len(points) == 0:
-        return 0.0
-    z = points[:, 2]
-    if ground.any():
-        near = ground & (np.hypot(points[:, 0], points[:, 1]) <= GROUND_HEIGHT_RADIUS_M)
-        return float(np.median(z[near] if near.any() else z[ground]))
-    return float(np.percentile(z, 5))
-
 
 def grid_ground(points: np.ndarray, cfg: GroundConfig) -> np.ndarray:
     """(N,) bool ground mask from the local lowest surface (see module docstring)."""

@@ -13,11 +13,18 @@ when the file has neither), PQ,
 F1, precision and recall pooled at IoU ≥ 0.5, mIoU (Hungarian, per frame, averaged) and
 the Rand index over the points in a predicted segment or a moving object (averaged).
 Objects under ``min_gt_points`` points are ignored.
+
+Harm (:mod:`.harm`, when asked for): every pair with an ego motion (poses or a stored
+``ego_motion``), with flow labels or without, gets the deviation of the prediction from
+F_ego, and with the coarse ψ that the caller reads from a label sidecar, the harm on
+static points and the instances invented on them. A scene with poses and no flow labels
+gets only these, which is what a user's own logs usually allow.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +32,7 @@ import h5py
 import numpy as np
 
 from ..data import checks
+from ..data.frame import FramePair
 from ..data.scene import Scene, frame_name
 from ..data.validity import valid_rows
 from ..errors import InputError
@@ -38,6 +46,7 @@ from .flow import (
     eval_mask,
     three_way_epe,
 )
+from .harm import HarmConfig, HarmScores, pair_harm, pool_harm
 from .objects import dynamic_objects
 from .segmentation import (
     EMPTY,
@@ -99,8 +108,34 @@ class EvalReport:
     accuracy_sums: dict[str, float] = field(default_factory=dict)
     points: int = 0
     seg: SegScores = field(default_factory=SegScores)
+    harm: list[HarmScores] = field(default_factory=list)  # one per pair with ego motion
+    harm_pairs: list[int] = field(default_factory=list)  # the pair index of each of those
+    harm_cfg: HarmConfig | None = None  # None: harm not asked for
+
+    def harm_pooled(self) -> HarmScores | None:
+        """The harm of every pair pooled (:func:`~.harm.pool_harm`); None when not run."""
+        if self.harm_cfg is None or not self.harm:
+            return None
+        return pool_harm(self.harm, self.harm_cfg, self.harm_pairs)
 
     def summary(self) -> dict:
+        """The flow and segmentation metrics (``frames`` 0 and no metrics when no pair has
+        flow labels), and ``harm`` (pooled and per pair) when it was run."""
+        out: dict = {"frames": self.flow.frames}
+        if self.flow.frames:
+            out = self._gt_summary()
+        pooled = self.harm_pooled()
+        if pooled is not None:
+            out["harm"] = {
+                "pooled": pooled.to_dict(),
+                "pairs": [
+                    {"pair": i, **h.to_dict()}
+                    for i, h in zip(self.harm_pairs, self.harm, strict=True)
+                ],
+            }
+        return out
+
+    def _gt_summary(self) -> dict:
         f = self.flow.summary()
         buckets = self.buckets.scores() if self.buckets is not None else {}
         acc = {k: v / max(self.points, 1) for k, v in self.accuracy_sums.items()}
@@ -194,29 +229,50 @@ def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
     return f
 
 
+#: ``(pair index, pair) -> (ψ, ground)`` of frame t for the harm scores, each None when
+#: unknown: what a label sidecar says (``dufo``, ``ground``). The caller reads it, since
+#: ``eval/`` imports no coarse stage. A scene's own ground mask is used before this one.
+HarmInputs = Callable[[int, FramePair], tuple[np.ndarray | None, np.ndarray | None]]
+
+
 def evaluate(
     pred_path: Path,
     scene: Scene,
     region: EvalRegionConfig = REGION_PRESETS["opensceneflow"],
     min_gt_points: int = 50,
+    harm: HarmConfig | None = None,
+    harm_inputs: HarmInputs | None = None,
 ) -> EvalReport:
-    """Score every pair of ``scene`` that has ground truth and a prediction."""
+    """Score every pair of ``scene`` that has ground truth and a prediction; with ``harm``,
+    also the harm (:mod:`.harm`) of every pair with an ego motion, ground truth or not,
+    with ψ and ground from ``harm_inputs``. Predicted instances are the file's
+    ``instance``, else its ``label`` (as for the segmentation scores)."""
     pred_path = Path(pred_path)
     if not pred_path.is_file():
         raise InputError(pred_path, "no such file")
-    rep = EvalReport(seg=SegScores(min_gt_points))
+    rep = EvalReport(seg=SegScores(min_gt_points), harm_cfg=harm)
     try:
         f = h5py.File(pred_path, "r")
     except OSError as e:
         raise InputError(pred_path, f"not a readable HDF5 file ({str(e)[:100]})") from None
+    flow_no_ego = False  # flow labels on a pair without an ego motion
     with f:
         for i, pair in enumerate(scene.pairs()):
             f0 = pair.frame0
-            if f0.flow is None or pair.ego_motion is None:
+            flow_no_ego = flow_no_ego or (f0.flow is not None and pair.ego_motion is None)
+            if pair.ego_motion is None or (f0.flow is None and harm is None):
                 continue
             flow, label, score = read_prediction(f, f0.timestamp_ns, f0.num_points, pred_path, i)
-            m = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)
             ego = pair.ego_flow()
+            if harm is not None:
+                psi, ground = harm_inputs(i, pair) if harm_inputs else (None, None)
+                if f0.ground_mask is not None:
+                    ground = f0.ground_mask
+                rep.harm.append(pair_harm(f0.points, flow, ego, ground, psi, label, harm))
+                rep.harm_pairs.append(i)
+            if f0.flow is None:
+                continue
+            m = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)
             cat = f0.category if f0.category is not None else np.zeros(f0.num_points, np.uint8)
             rep.flow.add(three_way_epe(flow, f0.flow, ego, cat, m, pair.dt_s, region))
             table = bucket_table(flow, f0.flow, ego, cat, m, pair.dt_s)
@@ -232,6 +288,12 @@ def evaluate(
                     rep.accuracy_sums[k] = rep.accuracy_sums.get(k, 0.0) + v * n
                 rep.points += n
             rep.seg.add(label[m], dynamic_objects(pair)[m], score[m])
-    if rep.flow.frames == 0:
-        raise InputError(scene.path, "no pair with ground truth to evaluate")
+    if rep.flow.frames == 0 and not rep.harm:
+        if harm is None:
+            raise InputError(scene.path, "no pair with ground truth to evaluate")
+        what = "flow ground truth but" if flow_no_ego else "neither flow ground truth nor"
+        raise InputError(
+            scene.path,
+            f"{what} poses (or a stored ego_motion): nothing to score the predictions against",
+        )
     return rep

@@ -39,7 +39,7 @@ class ModelConfig(Config):
     height_ref: str = param(
         "ground",
         "what f⁰'s heights are measured from: 'ground', each pair's ground height "
-        "(coarse.ground.ground_height of frame t+1, given in the batch), so a frame shifted "
+        "(geometry.ground_height of frame t+1, given in the batch), so a frame shifted "
         "vertically gets the same flow; 'ego', the raw z of the ego frame (checkpoints made "
         "before this setting, whose flow changed with the frame's height: docs/model.md)",
         choices=("ground", "ego"),

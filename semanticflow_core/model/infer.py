@@ -27,14 +27,14 @@ import numpy as np
 import torch
 
 from ..coarse.config import CoarseConfig
-from ..coarse.ground import ground_height, ground_mask
+from ..coarse.ground import ground_mask
 from ..coarse.labels_file import default_labels_path, open_labels, up_to_date
 from ..coarse.pipeline import label_scene
 from ..data.frame import FramePair
 from ..data.scene import Scene, SceneWriter
 from ..data.validity import expand, with_validity
 from ..errors import InputError
-from ..geometry import transform_points
+from ..geometry import ground_height, transform_points
 from ..trace import Trace
 from .gate import GateConfig, gate_keep, gated
 from .instances import instance_scores, instances_of

@@ -11,12 +11,12 @@ import numpy as np
 import torch
 
 from ..coarse.config import CoarseConfig
-from ..coarse.ground import ground_height, ground_mask
+from ..coarse.ground import ground_mask
 from ..coarse.labels_file import default_labels_path, open_labels, up_to_date, write_labels
 from ..coarse.pipeline import label_scene
 from ..data.scene import Scene, distinct_names
 from ..errors import InputError
-from ..geometry import transform_points
+from ..geometry import ground_height, transform_points
 from ..losses.neighbourhoods import SmcGraph
 from ..losses.terms import LossInputs, cluster_flow_targets, smc_graph_for
 from ..model.network import ModelBatch
@@ -41,7 +41,7 @@ class TrainSample:
     smc: SmcGraph | None = None  # L_SMC's neighbour graph of pc0, built once per pair
     cluster_target: np.ndarray | None = None  # (N, 3) SeFlow's cluster-flow targets
     cluster_has: np.ndarray | None = None  # (N,) bool: the point has a target
-    ground_z: float = 0.0  # frame t+1's ground height (coarse.ground.ground_height)
+    ground_z: float = 0.0  # frame t+1's ground height (geometry.ground_height)
 
 
 def prepare_labels(

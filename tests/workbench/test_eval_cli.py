@@ -46,6 +46,12 @@ def test_ego_only_predictions(sim_scene, tmp_path):
     assert m["flow"]["dynamic_iou"] == 0.0
     assert m["seg"]["recall"] == 0.0 and m["seg"]["f1"] == 0.0
     assert res.returncode == 0
+    # With flow labels the pooled harm follows the metrics: ego flow adds none.
+    harm = m["harm"]["pooled"]
+    assert harm["pairs"] == open_scene(sim_scene).num_pairs and harm["points"] > 0
+    assert harm["above"]["0.05"]["points"] == 0 and harm["median_m"] < 1e-5
+    assert harm["static"] is None  # no label sidecar beside the scene
+    assert res.stdout.index("| BS | FS |") < res.stdout.index("harm without flow labels")
 
 
 def test_eval_scores_the_instances_when_the_file_has_them(sim_scene, tmp_path):
@@ -181,4 +187,93 @@ def test_bench_extra_rows_and_table3_mean_std(sim_scene, tmp_path):
     assert f"{rows['semanticflow']['three_way']:.4f} ± 0.0000" in line
     _one_line_error(
         run("bench", "--data", sim_scene, "--extra", "nameless"), "expected NAME=CHECKPOINT"
+    )
+
+
+# The harm report's scene: one pair, the ego moving 1 m along x (F_ego = (-1, 0, 0)), four
+# ground points at z = 0 and ten non-ground points 1 m up at x = 2..11, y = 1 (horizontal
+# range 2.2 to 11.05 m: eight in the 0-10 m band, two in 10-20 m). The prediction adds
+# |d| to F_ego: 0.19, 0.21, 0.16, 0.04 on points 0-3 (predicted instance 5, mean 0.15),
+# 0.01, 0.02, 0.03, 0.01, 0.02, 0.03 on the rest.
+HARM_D = [0.19, 0.21, 0.16, 0.04, 0.01, 0.02, 0.03, 0.01, 0.02, 0.03]
+
+
+def _harm_scene(tmp_path, poses=True):
+    from semanticflow_core.data import Frame
+
+    ng = np.column_stack([np.arange(2.0, 12.0), np.ones(10), np.ones(10)])
+    ground = np.array([[1.0, 0, 0], [0, 2, 0], [-3, 0, 0], [0, -4, 0]])
+    pts = np.vstack([ng, ground]).astype(np.float32)
+    gmask = np.r_[np.zeros(10, bool), np.ones(4, bool)]
+    move = np.eye(4)
+    move[0, 3] = 1.0
+    path = tmp_path / ("harm.h5" if poses else "bare.h5")
+    with SceneWriter(path) as w:
+        for k, pose in enumerate((np.eye(4), move)):
+            kw = {"pose": pose} if poses else {}
+            w.add(Frame(points=pts, timestamp_ns=k * 100_000_000, ground_mask=gmask, **kw))
+    flow = np.tile([-1.0, 0, 0], (14, 1))
+    flow[:10, 2] += HARM_D  # straight up: |d| is the added z
+    instance = np.r_[np.full(4, 5), np.zeros(10, int)].astype(np.int32)
+    with SceneWriter(tmp_path / "pred.h5") as w:
+        w.add_group(0, {"flow": flow.astype(np.float32), "label": instance, "instance": instance})
+    return path, tmp_path / "pred.h5"
+
+
+def test_eval_without_flow_labels_prints_the_harm_report(tmp_path):
+    from semanticflow_core.coarse.config import CoarseConfig
+    from semanticflow_core.coarse.labels_file import default_labels_path, write_labels
+    from semanticflow_core.coarse.pipeline import FrameLabels
+
+    scene, pred = _harm_scene(tmp_path)
+    res = run("eval", pred, "--gt", scene, "--json", tmp_path / "m.json")
+    assert res.returncode == 0, res.stderr
+    assert "harm without flow labels (1 pairs)" in res.stdout
+    assert "no label sidecar" in res.stdout and "BS" not in res.stdout
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["frames"] == 0
+    h = m["harm"]["pooled"]
+    assert h["points"] == 10  # the ground points are left out
+    # sorted |d|: .01 .01 .02 .02 .03 .03 .04 .16 .19 .21
+    assert h["median_m"] == pytest.approx(0.03, abs=1e-5)
+    assert h["high_m"] == pytest.approx(0.192, abs=1e-5)  # p90: .19 + 0.1 * (.21 - .19)
+    shares = {t: h["above"][t]["share"] for t in ("0.05", "0.1", "0.2")}
+    assert shares == {"0.05": 0.3, "0.1": 0.3, "0.2": 0.1}
+    assert h["static"] is None and h["range_bands"] is None and h["instances"] is None
+    assert "| all | 10 | 0.0300 | 0.1920 | 0.3000 | 0.3000 | 0.1000 | n/a | n/a | n/a |" in (
+        res.stdout
+    )
+
+    # The label sidecar beside the scene (ψ: every point static) is found by its name.
+    with open_scene(scene) as s:
+        labels = [
+            FrameLabels(
+                ts,
+                np.zeros(14, bool),
+                np.zeros(14, np.uint8),
+                *[np.zeros(14, np.int32)] * 2,
+                ego_motion=None,
+            )  # fmt: skip
+            for ts in s.timestamps
+        ]
+        write_labels(default_labels_path(scene), s, labels, CoarseConfig())
+    res = run("eval", pred, "--gt", scene, "--json", tmp_path / "m.json")
+    assert res.returncode == 0, res.stderr
+    h = json.loads((tmp_path / "m.json").read_text())["harm"]["pooled"]
+    assert h["static"] == {"band": "all", "points": 10, "harmed": 3, "share": 0.3}
+    assert [(b["band"], b["points"], b["harmed"]) for b in h["range_bands"]] == [
+        ("0-10 m", 8, 3), ("10-20 m", 2, 0), ("20-35 m", 0, 0), ("35+ m", 0, 0)
+    ]  # fmt: skip
+    assert [b["points"] for b in h["height_bands"]] == [0, 10, 0, 0]  # all 1 m up
+    (inst,) = h["instances"]
+    assert (inst["pair"], inst["instance"], inst["points"], inst["static_share"]) == (0, 5, 4, 1)
+    assert inst["mean_deviation_m"] == pytest.approx(0.15, abs=1e-5)
+    assert "| range 0-10 m | 8 | 3 | 0.3750 |" in res.stdout
+    assert "| 0 | 5 | 4 | 1.000 | 0.1500 |" in res.stdout
+
+
+def test_eval_scene_without_poses_or_flow_labels_is_one_line_error(tmp_path):
+    scene, pred = _harm_scene(tmp_path, poses=False)
+    _one_line_error(
+        run("eval", pred, "--gt", scene), "bare.h5", "neither flow ground truth nor poses"
     )

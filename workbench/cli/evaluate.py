@@ -19,7 +19,19 @@ def register(sub) -> None:
 
     p = sub.add_parser("eval", help="score predictions against a scene's ground truth")
     p.add_argument("pred", type=Path, help="predictions file (semanticflow infer)")
-    p.add_argument("--gt", type=Path, required=True, help="the scene file with ground truth")
+    p.add_argument(
+        "--gt",
+        type=Path,
+        required=True,
+        help="the scene file: with flow ground truth, the metrics; with poses and no flow "
+        "labels, the harm report (deviation from the poses' ego flow)",
+    )
+    p.add_argument(
+        "--labels",
+        type=Path,
+        help="label sidecar whose coarse ψ the harm scores use (default: SCENE.labels.h5 "
+        "beside the scene, when it exists)",
+    )
     p.add_argument(
         "--region",
         choices=sorted(REGION_PRESETS),
@@ -119,16 +131,33 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.data import open_scene
     from semanticflow_core.eval.evaluate import evaluate
     from semanticflow_core.eval.flow import REGION_PRESETS
+    from semanticflow_core.eval.harm import HarmConfig
 
+    from .harm_table import format_harm, harm_inputs, resolve_sidecar
+
+    region = REGION_PRESETS[args.region]
+    harm = HarmConfig(region=region)
     with open_scene(args.gt, args.drop_invalid) as scene:
-        rep = evaluate(args.pred, scene, REGION_PRESETS[args.region], args.min_gt_points)
+        labels, note = resolve_sidecar(args.gt, args.labels, scene)
+        rep = evaluate(args.pred, scene, region, args.min_gt_points, harm, harm_inputs(labels))
     summary = rep.summary()
-    print(format_summary(summary))
+    if summary["frames"]:
+        print(format_summary(summary))
+    if "harm" in summary:
+        if summary["frames"]:
+            print()
+        print(format_harm(summary["harm"], harm, note, per_pair=not summary["frames"]))
     if args.json:
         with atomic_path(args.json) as tmp:
             tmp.write_text(
                 json.dumps(
-                    {"pred": str(args.pred), "gt": str(args.gt), "region": args.region, **summary},
+                    {
+                        "pred": str(args.pred),
+                        "gt": str(args.gt),
+                        "region": args.region,
+                        "psi": note,
+                        **summary,
+                    },
                     indent=2,
                 )
                 + "\n"
