@@ -24,6 +24,7 @@ from ..errors import InputError
 from ..geometry import inv_se3, make_se3
 from .frame import Frame
 from .scene import SceneWriter
+from .scene_range import parse_frames
 from .validity import MAX_COORD_M, valid_points
 
 #: Height of KITTI's Velodyne above the ground (the dataset's setup sheet).
@@ -93,12 +94,16 @@ def convert_kitti(
     poses: str | Path | None = None,
     calib: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    frames: str | None = None,
 ) -> int:
-    """Convert a KITTI odometry sequence into a scene file; returns frames written."""
+    """Convert a KITTI odometry sequence into a scene file; returns frames written.
+    ``frames`` (``A:B``, slice semantics over the sorted sweeps) converts a stretch only,
+    e.g. a training part and a held-out part of one sequence."""
     seq = Path(seq_dir)
     bins = sorted((seq / "velodyne").glob("*.bin"))
     if not bins:
         raise InputError(seq, "no velodyne/*.bin sweeps (not a KITTI odometry sequence)")
+    bins = [bins[i] for i in parse_frames(frames, len(bins))]
     Tr = read_calib(calib or seq / "calib.txt")
     cam = read_poses(poses or seq.parent.parent / "poses" / f"{seq.name}.txt")
     index = [int(b.stem) for b in bins] if all(b.stem.isdigit() for b in bins) else None

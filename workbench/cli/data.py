@@ -65,6 +65,12 @@ def register(sub) -> None:
     kitti.add_argument("out", type=Path, help="output scene file (.h5)")
     kitti.add_argument("--poses", type=Path, help="cam0 poses (default: SEQ/../../poses/<SEQ>.txt)")
     kitti.add_argument("--calib", type=Path, help="calib.txt with Tr (default: SEQ/calib.txt)")
+    kitti.add_argument(
+        "--frames",
+        metavar="A:B",
+        help="convert only these sweeps (slice of the sorted sweeps, e.g. 0:20 to keep "
+        "the rest for validation)",
+    )
     kitti.set_defaults(func=convert_kitti, outputs=("out",))
 
     i = sub.add_parser("info", help="print a scene's summary and ground-truth statistics")
@@ -192,7 +198,14 @@ def convert_kitti(args: argparse.Namespace) -> int:
 
     bar = Bar("convert")
     try:
-        n = run(args.seq_dir, args.out, poses=args.poses, calib=args.calib, progress=bar)
+        n = run(
+            args.seq_dir,
+            args.out,
+            poses=args.poses,
+            calib=args.calib,
+            progress=bar,
+            frames=args.frames,
+        )
     finally:
         bar.close()
     print(f"wrote {args.out} ({n} frames)")

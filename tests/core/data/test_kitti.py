@@ -93,3 +93,15 @@ def test_a_synthetic_sequence_converts_and_its_broken_parts_are_one_error(tmp_pa
     with pytest.raises(InputError, match=r"000001.bin: an empty sweep"):
         convert_kitti(seq, tmp_path / "c.h5")
     assert sorted(p.name for p in tmp_path.glob("*.h5")) == ["ok.h5"]  # nothing half-written
+
+
+def test_a_stretch_of_the_sequence_converts_alone(kitti_seq, tmp_path):
+    # the held-out part of the shared sequence: sweeps 20-29, their own poses and times
+    assert convert_kitti(kitti_seq, tmp_path / "val.h5", frames="20:30") == 10
+    with open_scene(tmp_path / "val.h5") as s:
+        assert s.timestamps[0] == 20 * DEFAULT_DT_NS and len(s) == 10
+        step = s.pair(8).ego_motion[:3, 3]  # frames 28 -> 29: the car is at its fastest
+        assert 0.9 < -step[0] < 1.0
+    with pytest.raises(InputError, match="reaches beyond the 30-frame scene"):
+        convert_kitti(kitti_seq, tmp_path / "bad.h5", frames="20:40")
+    assert not (tmp_path / "bad.h5").exists()
