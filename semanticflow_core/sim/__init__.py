@@ -16,6 +16,8 @@ _WHERE = {
     "SENSORS": ".variety",
     "sensor": ".variety",
     "varied": ".variety",
+    "real_street": ".variety",
+    "STREETS": ".variety",
 }
 
 __all__, __getattr__ = lazy_exports(__name__, _WHERE)

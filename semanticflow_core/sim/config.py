@@ -95,6 +95,59 @@ class WorldConfig(Config):
         default=(0.5, 3.0), metadata={"doc": "range of |acceleration| of those cars (m/s²)"}
     )
 
+    # -- a street closer to real ones (``simulate --street real``). A model trained without
+    # these moves static clutter, foliage and curbs on real sweeps; all are off by default,
+    # and :meth:`to_dict` leaves them out while they are, so earlier configs keep their
+    # digest and their scenes stay byte-identical.
+    curb_m: float = param(
+        0.15,
+        "height of the curb between the road and the raised sidewalks (m); real curbs are "
+        "10-20 cm, and a model must learn that the step is static",
+        lo=0.0,
+        hi=0.4,
+    )
+    sharp_curb: bool = param(
+        False,
+        "make the curb a vertical step (the ground mesh is refined at the curb line) instead "
+        "of a ramp over the 1 m ground grid, as a real curb face returns",
+    )
+    foliage_gap: float = param(
+        0.0,
+        "chance, drawn per ray and sweep, that a ray passes through a tree crown, bush or "
+        "hedge; > 0 makes vegetation see-through like real foliage, whose returns are sparse "
+        "and change from sweep to sweep although it does not move",
+        lo=0.0,
+        hi=0.95,
+    )
+    foliage_depth_m: float = param(
+        0.0,
+        "a leaf return lies up to this far behind the crown's surface, drawn anew per sweep "
+        "(leaves fill the crown's volume, they are not a shell)",
+        lo=0.0,
+        hi=2.0,
+    )
+    hedges_per_100m: float = param(
+        0.0,
+        "hedges (foliage boxes 0.6-1.6 m high) along the back of the sidewalk, per 100 m "
+        "and side; foliage like the crowns",
+        lo=0.0,
+        hi=30.0,
+    )
+    signs_per_100m: float = param(
+        0.0,
+        "sign posts (a 5 cm pole with a plate 2-3 m up) at the curb, per 100 m and side; "
+        "thin structures a model must not move",
+        lo=0.0,
+        hi=50.0,
+    )
+    clutter_per_100m: float = param(
+        0.0,
+        "street furniture (bins, bollards, benches) on the sidewalk, per 100 m and side; "
+        "small static boxes the size of the foreground a model learns to move",
+        lo=0.0,
+        hi=100.0,
+    )
+
     def __post_init__(self) -> None:
         super().__post_init__()
         for name in (
@@ -107,6 +160,34 @@ class WorldConfig(Config):
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
                 raise InputError(f"WorldConfig.{name}", f"must be 0 <= lo <= hi, got {(lo, hi)}")
+
+    @property
+    def foliage(self) -> bool:
+        """Vegetation is its own see-through geometry (sparse returns that change per sweep)."""
+        return self.foliage_gap > 0 or self.foliage_depth_m > 0
+
+    def to_dict(self) -> dict:
+        """As :meth:`Config.to_dict`, less the real-street fields while they hold their
+        defaults: a config written before they existed keeps its digest (and its scene
+        file its bytes), and :meth:`from_dict` fills them back in."""
+        d = super().to_dict()
+        for name in STREET_FIELDS:
+            if d[name] == _WORLD_DEFAULTS[name]:
+                del d[name]
+        return d
+
+
+#: WorldConfig fields added for ``--street real``, written only when they are set.
+STREET_FIELDS = (
+    "curb_m",
+    "sharp_curb",
+    "foliage_gap",
+    "foliage_depth_m",
+    "hedges_per_100m",
+    "signs_per_100m",
+    "clutter_per_100m",
+)
+_WORLD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(WorldConfig)}
 
 
 @dataclass(frozen=True)
@@ -123,3 +204,8 @@ class SimConfig(Config):
     world: WorldConfig = dataclasses.field(
         default_factory=WorldConfig, metadata={"doc": "the street"}
     )
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        d["world"] = self.world.to_dict()  # without its unset real-street fields
+        return d

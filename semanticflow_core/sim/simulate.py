@@ -10,7 +10,7 @@ Ids and categories come from which mesh the ray hit.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,11 +18,13 @@ import numpy as np
 
 from ..data.frame import Frame
 from ..data.scene import SceneWriter
+from ..errors import InputError
 from ..geometry import inv_se3, make_se3
 from .config import SimConfig
-from .lidar import MeshScene, beam_directions
+from .lidar import Hits, MeshScene, beam_directions
 from .mesh import merge
-from .variety import varied
+from .street import PART_ACTOR, PART_FOLIAGE, PART_GROUND
+from .variety import real_street, varied
 from .world import World, build_world
 
 # Reflectivity for intensity: ground, structures, then per actor category (by index).
@@ -39,11 +41,44 @@ class SimFrame:
     world_points: np.ndarray  # (N, 3) float64
     actor: np.ndarray  # (N,) int index into world.actors, -1 for background
     actor_poses: list[np.ndarray]  # world <- actor at this frame's time, per actor
+    part: np.ndarray | None = None  # (N,) uint8 what each return hit (world.PART_*)
+
+
+@dataclass(frozen=True)
+class Scenes:
+    """The ray-casting scenes of one street, built once: the ground and structures, and
+    the see-through foliage (None unless ``WorldConfig.foliage``) with its own generator."""
+
+    static: MeshScene  # ground is geometry ids[0]
+    foliage: MeshScene | None = None
+    foliage_rng: np.random.Generator | None = None
+
+
+def _foliage(
+    hs: Hits, hf: Hits, gap: float, depth_m: float, rng: np.random.Generator
+) -> tuple[Hits, np.ndarray]:
+    """Merge the foliage hits into the static ones: a ray that reaches a crown before
+    anything else passes through it with chance ``gap`` (drawn per sweep) and otherwise
+    returns from a leaf up to ``depth_m`` inside it (never behind the structure beyond).
+    The leaf is fixed in the world, so its flow is the ego flow; only which leaves a sweep
+    sees changes. Returns the merged hits and the mask of leaf returns."""
+    n = len(hs.t)
+    passes = rng.random(n) < gap
+    depth = rng.uniform(0.0, depth_m, n)
+    leaf = np.isfinite(hf.t) & (hf.t < hs.t) & ~passes
+    t = np.where(leaf, np.minimum(hf.t + depth, hs.t), hs.t).astype(np.float32)
+    merged = Hits(
+        t,
+        np.where(leaf, MeshScene.INVALID, hs.geometry),
+        np.where(leaf, hf.primitive, hs.primitive),
+        np.where(leaf[:, None], hf.normal, hs.normal),
+    )
+    return merged, leaf
 
 
 def _cast_frame(
     world: World,
-    static: MeshScene,
+    scenes: Scenes,
     dirs: np.ndarray,
     cfg: SimConfig,
     t: float,
@@ -73,7 +108,13 @@ def _cast_frame(
     )
     dyn = MeshScene([merge(meshes)])
 
+    static = scenes.static
     hs = static.cast(origin, d_world)
+    leaf = None
+    if scenes.foliage is not None:
+        wc = cfg.world
+        hf = scenes.foliage.cast(origin, d_world)
+        hs, leaf = _foliage(hs, hf, wc.foliage_gap, wc.foliage_depth_m, scenes.foliage_rng)
     hd = dyn.cast(origin, d_world)
     use_dyn = hd.t < hs.t
     t_hit = np.where(use_dyn, hd.t, hs.t).astype(np.float64)
@@ -90,6 +131,14 @@ def _cast_frame(
     from_dyn = use_dyn[idx]
     actor[from_dyn] = owner[hd.primitive[idx][from_dyn]]
     ground = (~from_dyn) & (hs.geometry[idx] == static.ids[0])
+    part = None
+    if world.static_part is not None:
+        on_static = (~from_dyn) & (hs.geometry[idx] == static.ids[-1]) & ~ground
+        part = np.full(len(idx), PART_ACTOR, np.uint8)
+        part[ground] = PART_GROUND
+        part[on_static] = world.static_part[hs.primitive[idx][on_static]]
+        if leaf is not None:
+            part[(~from_dyn) & leaf[idx]] = PART_FOLIAGE
 
     instance = np.zeros(len(idx), np.int32)
     category = np.zeros(len(idx), np.uint8)
@@ -116,7 +165,7 @@ def _cast_frame(
         category=category,
         instance_id=instance,
     )
-    return SimFrame(frame, p_world, actor, poses)
+    return SimFrame(frame, p_world, actor, poses, part)
 
 
 def _flow(sf: SimFrame, nxt: SimFrame) -> np.ndarray:
@@ -140,30 +189,42 @@ def world_for(cfg: SimConfig) -> tuple[World, np.random.Generator]:
     return build_world(cfg.world, cfg.frames / cfg.lidar.rate_hz, rng), rng
 
 
+def sim_frames(cfg: SimConfig) -> Iterator[SimFrame]:
+    """The frames of ``cfg``'s scene in order, before ground truth (what
+    :func:`simulate_scene` writes, with each return's ``part`` for inspection)."""
+    dt = 1.0 / cfg.lidar.rate_hz
+    world, rng = world_for(cfg)
+    scenes = Scenes(MeshScene([world.ground, world.static]))
+    if world.foliage is not None:  # its own generator: the sensor noise stays cfg.seed's
+        scenes = Scenes(
+            scenes.static, MeshScene([world.foliage]), np.random.default_rng([cfg.seed, 2])
+        )
+    dirs = beam_directions(cfg.lidar)
+    for i in range(cfg.frames):
+        ts = T0_NS + round(i * dt * 1e9)
+        yield _cast_frame(world, scenes, dirs, cfg, i * dt, ts, rng)
+
+
 def simulate_scene(
     cfg: SimConfig, out: str | Path, progress: Callable[[int, int], None] | None = None
 ) -> int:
     """Simulate ``cfg.frames`` frames into the scene file ``out``; returns frames written."""
     import dataclasses
 
-    dt = 1.0 / cfg.lidar.rate_hz
-    world, rng = world_for(cfg)
-    static = MeshScene([world.ground, world.static])  # ground is geometry ids[0]
-    dirs = beam_directions(cfg.lidar)
-    stamps = [T0_NS + round(i * dt * 1e9) for i in range(cfg.frames)]
     attrs = {
         "source": "semanticflow-simulator",
         "config": cfg.to_dict(),
         "config_digest": cfg.digest(),
         "has_gt": True,
     }
+    frames = sim_frames(cfg)
     with SceneWriter(out, attrs=attrs) as w:
-        nxt = _cast_frame(world, static, dirs, cfg, 0.0, stamps[0], rng)
+        nxt = next(frames)
         for i in range(cfg.frames):
             cur = nxt
             frame, ego_motion = cur.frame, None
             if i + 1 < cfg.frames:
-                nxt = _cast_frame(world, static, dirs, cfg, (i + 1) * dt, stamps[i + 1], rng)
+                nxt = next(frames)
                 ego_motion = inv_se3(nxt.frame.pose) @ frame.pose
                 flow = _flow(cur, nxt)
                 frame = dataclasses.replace(
@@ -182,11 +243,14 @@ def simulate_scenes(
     progress: Callable[[int, int], None] | None = None,
     on_skip: Callable[[Path], None] | None = None,
     vary: bool = False,
+    street: str = "plain",
 ) -> list[Path]:
     """``scenes`` scenes into ``out_dir`` as ``scene_000.h5`` ...; scene k uses a seed
     derived from ``cfg.seed`` and k, so scenes differ but every run reproduces them.
     ``vary`` draws each scene's sensor and street from that seed (:func:`.variety.varied`);
-    the scene file records the config it was drawn.
+    the scene file records the config it was drawn. ``street="real"`` adds the real
+    street's elements to each scene, drawn from a generator of their own
+    (:func:`.variety.real_street`), so the ``vary`` draws stay what they were.
 
     Resumable: a scene file that already holds the same config (by digest) is kept and
     ``on_skip`` is called, so an interrupted run picks up where it stopped.
@@ -201,6 +265,10 @@ def simulate_scenes(
         scene_cfg = dataclasses.replace(cfg, seed=int(seeds[k]))
         if vary:  # a generator of its own, so the scene's noise stream stays cfg.seed's
             scene_cfg = varied(scene_cfg, np.random.default_rng([int(seeds[k]), 1]))
+        if street == "real":
+            scene_cfg = real_street(scene_cfg, np.random.default_rng([int(seeds[k]), 3]))
+        elif street != "plain":
+            raise InputError("--street", f"unknown street {street!r}; one of plain, real")
         if _holds(path, scene_cfg):
             if on_skip:
                 on_skip(path)

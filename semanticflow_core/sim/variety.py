@@ -98,3 +98,28 @@ def varied(base: SimConfig, rng: np.random.Generator) -> SimConfig:
         accelerating=float(rng.uniform(0.0, 0.6)),
     )
     return dataclasses.replace(base, lidar=lidar, world=world)
+
+
+#: The kinds of street ``simulate --street`` offers.
+STREETS = ("plain", "real")
+
+
+def real_street(base: SimConfig, rng: np.random.Generator) -> SimConfig:
+    """``base`` with a street closer to real ones, drawn per scene from ``rng``: curbs of
+    10-20 cm as vertical steps, see-through foliage (crowns, bushes and hedges whose returns
+    are sparse and change per sweep), sign posts, street furniture, more trees, and the
+    sensor mounted 1.6-2.0 m up. Everything it adds is static background; without it a
+    model trained here moves vegetation, curbs, signs and clutter on real sweeps."""
+    world = dataclasses.replace(
+        base.world,
+        curb_m=float(rng.uniform(0.10, 0.20)),
+        sharp_curb=True,
+        foliage_gap=float(rng.uniform(0.3, 0.6)),
+        foliage_depth_m=float(rng.uniform(0.2, 0.8)),
+        trees_per_100m=float(rng.uniform(4.0, 12.0)),
+        hedges_per_100m=float(rng.uniform(2.0, 8.0)),
+        signs_per_100m=float(rng.uniform(3.0, 10.0)),
+        clutter_per_100m=float(rng.uniform(5.0, 20.0)),
+    )
+    lidar = dataclasses.replace(base.lidar, mount_height_m=float(rng.uniform(1.6, 2.0)))
+    return dataclasses.replace(base, lidar=lidar, world=world)

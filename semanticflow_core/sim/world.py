@@ -28,6 +28,13 @@ from .mesh import (
     pedestrian_shape,
     sphere,
 )
+from .street import (
+    PART_BUILDING,
+    PART_FOLIAGE,
+    PART_POLE,
+    PART_TRUNK,
+    street_furniture,
+)
 
 CROSS_HALF_WIDTH_M = 7.0
 
@@ -77,9 +84,17 @@ class Terrain:
         R = rot_zyx(yaw, -np.arctan(along), np.arctan(left))
         return make_se3(R, np.array([x, y, float(self.height(x, y))]))
 
-    def mesh(self, x0: float, x1: float, y0: float, y1: float, step: float = 1.0) -> Mesh:
+    def mesh(
+        self, x0: float, x1: float, y0: float, y1: float, step: float = 1.0, sharp: bool = False
+    ) -> Mesh:
+        """The ground over [x0, x1] x [y0, y1] on a ``step`` grid; ``sharp`` adds grid lines
+        1 cm either side of the curb lines, so the curb is a vertical step, not a ramp."""
         xs = np.arange(x0, x1 + step, step)
         ys = np.arange(y0, y1 + step, step)
+        if sharp:
+            e, c, r = 0.01, CROSS_HALF_WIDTH_M, self.road_half_width
+            xs = np.union1d(xs, self.x_cross + np.array([-c - e, -c + e, c - e, c + e]))
+            ys = np.union1d(ys, np.array([-r - e, -r + e, r - e, r + e]))
         X, Y = np.meshgrid(xs, ys)
         return heightfield(xs, ys, self.height(X, Y))
 
@@ -148,6 +163,8 @@ class World:
     ego_speed: float
     ego_weave: float
     weave_period_s: float
+    static_part: np.ndarray | None = None  # (F,) uint8 PART_* of each static triangle
+    foliage: Mesh | None = None  # see-through vegetation (WorldConfig.foliage), else None
 
     def ego_planar(self, t: float) -> tuple[float, float, float]:
         w = 2 * np.pi / self.weave_period_s
@@ -174,14 +191,25 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
         phase=rng.uniform(0, 2 * np.pi, k),
         road_half_width=cfg.road_half_width_m,
         x_cross=x_cross,
+        curb_m=cfg.curb_m,
     )
     rw, sw = cfg.road_half_width_m, cfg.sidewalk_m
-    ground = terrain.mesh(x_lo - 40, x_hi + 40, -(rw + sw + 40), rw + sw + 40)
+    ground = terrain.mesh(x_lo - 40, x_hi + 40, -(rw + sw + 40), rw + sw + 40, sharp=cfg.sharp_curb)
 
     def on_cross(x: float, half: float) -> bool:
         return abs(x - x_cross) < CROSS_HALF_WIDTH_M + half
 
     static: list[Mesh] = []
+    parts: list[int] = []  # PART_* of each mesh in ``static``
+    foliage: list[Mesh] = []  # crowns, bushes and hedges when they are see-through
+
+    def put(mesh: Mesh, part: int) -> None:
+        if part == PART_FOLIAGE and cfg.foliage:
+            foliage.append(mesh)
+        else:
+            static.append(mesh)
+            parts.append(part)
+
     for side in (-1, 1):
         x = x_lo - 30
         while x < x_hi + 30:  # building frontage with gaps and walls
@@ -191,14 +219,16 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
                 y = side * (rw + sw + depth / 2 + rng.uniform(0, 2))
                 z = float(terrain.height(x + length / 2, y)) - 1.0
                 if rng.random() > cfg.building_gap:
-                    static.append(
-                        box((length, depth, height + 1), (x + length / 2, y, z + (height + 1) / 2))
+                    put(
+                        box((length, depth, height + 1), (x + length / 2, y, z + (height + 1) / 2)),
+                        PART_BUILDING,
                     )
                 elif rng.random() < 0.6:
                     wy = side * (rw + sw + 0.3)
                     wh = rng.uniform(1.0, 2.5)
-                    static.append(
-                        box((length, 0.3, wh + 1), (x + length / 2, wy, z + (wh + 1) / 2))
+                    put(
+                        box((length, 0.3, wh + 1), (x + length / 2, wy, z + (wh + 1) / 2)),
+                        PART_BUILDING,
                     )
             x += length + rng.uniform(0.5, 4)
         span = x_hi - x_lo + 60
@@ -207,13 +237,14 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
             if on_cross(px, 0.5):
                 continue
             py = side * (rw + 0.6)
-            static.append(
+            put(
                 cylinder(
                     rng.uniform(0.08, 0.18),
                     rng.uniform(3.5, 9.0),
                     (px, py, float(terrain.height(px, py)) - 0.2),
                     8,
-                )
+                ),
+                PART_POLE,
             )
         for _ in range(rng.poisson(cfg.trees_per_100m * span / 100)):
             px = rng.uniform(x_lo - 30, x_hi + 30)
@@ -224,10 +255,13 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
             if rng.random() < 0.65:  # tree: trunk and crown
                 trunk = rng.uniform(2.0, 3.5)
                 r = rng.uniform(1.2, 2.6)
-                static.append(cylinder(rng.uniform(0.15, 0.3), trunk + 0.3, (px, py, gz - 0.2), 8))
-                static.append(sphere(r, (px, py, gz + trunk + r * 0.8), 6))
+                put(
+                    cylinder(rng.uniform(0.15, 0.3), trunk + 0.3, (px, py, gz - 0.2), 8),
+                    PART_TRUNK,
+                )
+                put(sphere(r, (px, py, gz + trunk + r * 0.8), 6), PART_FOLIAGE)
             else:  # bush
-                static.append(sphere(rng.uniform(0.5, 1.1), (px, py, gz + 0.3), 5))
+                put(sphere(rng.uniform(0.5, 1.1), (px, py, gz + 0.3), 5), PART_FOLIAGE)
 
     actors: list[Actor] = []
 
@@ -324,6 +358,11 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
         y = side * (rw - 2.55)  # one speed per cycle lane, so riders never meet
         place("bike", free_x(1.0, y), y, 0.0 if side < 0 else np.pi, bike_speed[side])
 
+    weave_period_s = float(rng.uniform(6.0, 12.0))
+    if cfg.hedges_per_100m or cfg.signs_per_100m or cfg.clutter_per_100m:
+        # A generator of its own (spawning draws nothing), so that everything above comes
+        # out the same with or without the furniture.
+        street_furniture(cfg, terrain, (x_lo - 30, x_hi + 30), on_cross, put, rng.spawn(1)[0])
     return World(
         terrain=terrain,
         ground=ground,
@@ -333,5 +372,9 @@ def build_world(cfg: WorldConfig, duration_s: float, rng: np.random.Generator) -
         ego_x0=ego_x0,
         ego_speed=cfg.ego_speed_mps,
         ego_weave=cfg.ego_weave_m,
-        weave_period_s=float(rng.uniform(6.0, 12.0)),
+        weave_period_s=weave_period_s,
+        static_part=np.repeat(np.array(parts, np.uint8), [len(m.triangles) for m in static]).astype(
+            np.uint8
+        ),
+        foliage=merge(foliage) if cfg.foliage else None,
     )

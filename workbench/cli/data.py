@@ -15,7 +15,7 @@ from .common import Bar, add_drop_invalid
 
 def register(sub) -> None:
     from semanticflow_core.sim.config import LidarConfig, SimConfig
-    from semanticflow_core.sim.variety import SENSORS
+    from semanticflow_core.sim.variety import SENSORS, STREETS
 
     s = sub.add_parser("simulate", help="simulate LiDAR traffic scenes with exact ground truth")
     s.add_argument("out_dir", type=Path, help="folder for scene_000.h5, scene_001.h5, ...")
@@ -39,6 +39,14 @@ def register(sub) -> None:
         action="store_true",
         help="draw each scene's sensor, noise, traffic density and speeds from its seed "
         "(training data)",
+    )
+    s.add_argument(
+        "--street",
+        choices=STREETS,
+        default="plain",
+        help="real: add curbs, see-through vegetation, hedges, signs and street furniture "
+        "(all static) and a 1.6-2.0 m sensor height, drawn per scene "
+        "(default %(default)s: the street as before)",
     )
     s.set_defaults(func=simulate)
 
@@ -129,6 +137,7 @@ def simulate(args: argparse.Namespace) -> int:
             progress=bar,
             on_skip=lambda p: print(f"kept {p} (already simulated with this config)"),
             vary=args.vary,
+            street=args.street,
         )
     finally:
         bar.close()
