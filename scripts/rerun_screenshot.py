@@ -6,6 +6,11 @@ Needs Debian's xvfb, chromium and imagemagick. The viewer is the web viewer that
 rerun-sdk ships (``rerun --serve-web``), reading the file over HTTP; Chromium renders
 it with SwiftShader, in a real (virtual) window, because headless screenshots are taken
 before the viewer's WebAssembly has loaded.
+
+Every process it starts runs in a session of its own and is stopped with all its
+children at the end (``.venv/bin/rerun`` is a Python wrapper that starts the real
+viewer binary as a child, and Chromium starts a dozen), so no rerun server, Xvfb or
+Chromium is left behind, even when the capture fails.
 """
 
 from __future__ import annotations
@@ -13,7 +18,9 @@ from __future__ import annotations
 import argparse
 import functools
 import http.server
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -38,6 +45,29 @@ class _Cors(http.server.SimpleHTTPRequestHandler):
         pass
 
 
+def _start(argv: list[str], **kw) -> subprocess.Popen:
+    """A process in a new session: its group holds every child it starts."""
+    return subprocess.Popen(argv, start_new_session=True, **kw)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGTERM to the process's whole group, SIGKILL to what is left after 10 s."""
+    for sig, wait in ((signal.SIGTERM, 10), (signal.SIGKILL, 5)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=wait)
+        except subprocess.TimeoutExpired:
+            continue
+        try:  # the leader is gone; its children may not be
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.5)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rrd", type=Path)
@@ -59,16 +89,16 @@ def main() -> int:
     )
     threading.Thread(target=server.serve_forever, daemon=True).start()
     procs = []
+    profile = tempfile.mkdtemp()  # Chromium's profile, removed at the end
     try:
-        procs.append(subprocess.Popen(["Xvfb", display, "-screen", "0", f"{w}x{h}x24"]))
-        procs.append(subprocess.Popen(
+        procs.append(_start(["Xvfb", display, "-screen", "0", f"{w}x{h}x24"]))
+        procs.append(_start(
             [str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(free_port())],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         ))  # fmt: skip
         time.sleep(4)
         url = f"http://127.0.0.1:{web}/?url=http://127.0.0.1:{files}/{args.rrd.name}"
-        profile = tempfile.mkdtemp()
-        procs.append(subprocess.Popen(
+        procs.append(_start(
             ["chromium", "--no-sandbox", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
              f"--user-data-dir={profile}", f"--window-size={w},{h}", "--window-position=0,0",
@@ -82,8 +112,9 @@ def main() -> int:
         )
     finally:
         for p in reversed(procs):
-            p.terminate()
+            _stop(p)
         server.shutdown()
+        shutil.rmtree(profile, ignore_errors=True)
     print(f"wrote {args.out}")
     return 0
 

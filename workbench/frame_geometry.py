@@ -12,7 +12,9 @@ t+1's points are moved into t's coordinates by its inverse, so static structure
 overlaps; an arrow of a point p with flow F ends at ``inv(ego) · (p + F)`` (predicted,
 ground-truth and GRU-iteration arrows alike). With the true ego motion a static point
 carries an arrow only where the flow is wrong, which is what a reviewer looks for.
-The EPE colour scale is :data:`EPE_MAX_M` in both viewers (``palette.epe_colours``).
+The EPE colour scale is :data:`EPE_MAX_M` in both viewers (``palette.epe_colours``), and
+``‖F − F_ego‖`` (``FrameState.residual``) is on the same map up to :data:`RESIDUAL_MAX_M`
+(``palette.residual_colours``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ from semanticflow_core.inspect import FrameState
 
 #: EPE (m) at the top of the colour scale, in every viewer.
 EPE_MAX_M = 0.5
+#: ‖F − F_ego‖ (m) at the top of its colour scale: 0.3 m a pair (3 m/s at 10 Hz) is flow no
+#: static point should carry, so anything that bright is invented motion or a mover.
+RESIDUAL_MAX_M = 0.3
 # The A/B delta (B's EPE − A's) saturates at ±0.25 m, half the EPE scale: already large.
 DELTA_MAX_M = 0.25
 

@@ -109,11 +109,43 @@ def _turbo(x: np.ndarray) -> np.ndarray:
     return (np.clip(rgb, 0.0, 1.0) * 255).astype(np.uint8)
 
 
+# The error map: inferno from 0.3 to 1 (sampled from matplotlib at 11 even steps), so
+# an error of 0 is a dim magenta that still shows on the viewers' dark background and the
+# top is near white; its luminance rises at every step, so brighter is always worse.
+_ERROR_RAMP = np.array(
+    [[106, 23, 110], [135, 33, 107], [163, 44, 97], [191, 57, 82], [215, 75, 63],
+     [234, 99, 42], [246, 128, 19], [252, 161, 8], [250, 196, 42], [242, 230, 97],
+     [252, 255, 164]], np.float64,
+)  # fmt: skip
+
+
+def error_ramp(values: np.ndarray, vmax: float) -> np.ndarray:
+    """(N, 3) uint8 colours of errors in metres: dark at 0, brightening steadily to
+    ``vmax`` and saturated above (NaN: dark grey). The map of every per-point flow error
+    (EPE, ``‖F − F_ego‖``), in every viewer."""
+    v = np.asarray(values, np.float64).reshape(-1)
+    out = np.tile(np.array(NAN, np.uint8), (len(v), 1))
+    ok = np.isfinite(v)
+    x = np.clip(v[ok] / max(vmax, 1e-9), 0.0, 1.0) * (len(_ERROR_RAMP) - 1)
+    k = np.minimum(x.astype(np.int64), len(_ERROR_RAMP) - 2)
+    w = (x - k)[:, None]
+    out[ok] = np.round(_ERROR_RAMP[k] * (1 - w) + _ERROR_RAMP[k + 1] * w).astype(np.uint8)
+    return out
+
+
 def epe_colours(epe: np.ndarray) -> np.ndarray:
     """(N, 3) uint8 colours of per-point EPE on the scale both viewers share."""
     from .frame_geometry import EPE_MAX_M
 
-    return heat(epe, vmax=EPE_MAX_M)
+    return error_ramp(epe, EPE_MAX_M)
+
+
+def residual_colours(residual: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of per-point ``‖F − F_ego‖`` (``FrameState.residual``): the
+    EPE's map, dark at 0 and brightest from ``RESIDUAL_MAX_M`` (0.3 m) up."""
+    from .frame_geometry import RESIDUAL_MAX_M
+
+    return error_ramp(residual, RESIDUAL_MAX_M)
 
 
 def delta_colours(delta: np.ndarray, kind: str) -> np.ndarray:

@@ -20,7 +20,7 @@ points of frame t inside the evaluation box (:class:`~.flow.EvalRegionConfig`, t
   none) lying mostly on points ψ calls static: whole invented objects.
 
 Heights are above the frame's ground height (the median z of its ground points within
-``ground_radius_m``, as :func:`semanticflow_core.coarse.ground.ground_height`), so they
+``ground_radius_m``, :func:`semanticflow_core.geometry.ground_height`), so they
 do not depend on where the ego origin sits. Thresholds are in metres per pair (0.1 m at
 10 Hz is 1 m/s). Pooling over pairs (:func:`pool_harm`) sums counts and takes medians of
 the pooled deviations, never means of per-pair figures, so big frames weigh as their

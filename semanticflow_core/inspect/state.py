@@ -3,7 +3,8 @@
 :func:`frame_state` takes a pair, its coarse labels (t and t+1) and optionally a model,
 and returns a :class:`FrameState`: the prediction, every loss term's value and per-point
 heatmap (the self-supervised losses, on the pseudo-labels, exactly as training computes
-them), the per-point EPE, the static/dynamic confusion, and the frame's metrics. It is
+them), the per-point EPE, the static/dynamic confusion, the per-point ``‖F − F_ego‖`` and,
+without flow labels, the harm scores (:mod:`.harm_view`), and the frame's metrics. It is
 pure: the Rerun logger, the Viser viewer and the review read it and never recompute.
 """
 
@@ -27,6 +28,7 @@ from ..eval.flow import (
     eval_mask,
     three_way_epe,
 )
+from ..eval.harm import HarmConfig, HarmScores
 from ..eval.objects import dynamic_objects
 from ..eval.segmentation import binary_counts
 from ..losses.config import LossConfig
@@ -34,6 +36,7 @@ from ..losses.terms import LossInputs, loss_terms, trace_terms
 from ..model.infer import Prediction, predict_pair
 from ..model.network import SemanticFlowNet
 from ..trace import Trace
+from .harm_view import ego_residual, frame_harm, harm_metrics
 
 # Confusion classes of static/dynamic colouring (the AnnotationContext's ids).
 TN, FP, FN, TP, UNSCORED = 0, 1, 2, 3, 4
@@ -83,9 +86,13 @@ class FrameState:
         confusion: (N,) uint8 predicted-vs-true dynamic class (TN/FP/FN/TP/UNSCORED) for
             the model (or ψ without one); None without ground truth.
         metrics: flat name -> value, e.g. ``loss/chamfer``, ``flow/three_way``,
-            ``flow/bucket/CAR/dynamic``, ``seg/pq``, ``coarse/psi_iou``.
+            ``flow/bucket/CAR/dynamic``, ``seg/pq``, ``coarse/psi_iou``, ``harm/median``.
         trace: this frame's Trace records.
         seconds: time spent per step (``model``, ``losses``, ``metrics``).
+        residual: (N,) float32 ``‖F − F_ego‖`` of the prediction against the pair's ego
+            motion; None without a prediction or an ego motion (poses).
+        harm: the harm scores (:mod:`.harm_view`) when the pair has a prediction and an
+            ego motion but no flow labels; None otherwise.
     """
 
     index: int
@@ -101,6 +108,8 @@ class FrameState:
     metrics: dict[str, float]
     trace: Trace
     seconds: dict[str, float]
+    residual: np.ndarray | None = None
+    harm: HarmScores | None = None
 
     @property
     def timestamp_ns(self) -> int:
@@ -164,10 +173,17 @@ def frame_state(
             flags = pair.dynamic_mask(pred.flow)
             metrics.update(_model_metrics(pair, pred, objects, region, min_gt_points))
         confusion = _confusion(flags, gt_dyn, pair, labels.ground)
+    residual = harm = None
+    if pred is not None and pair.ego_motion is not None:
+        residual = ego_residual(pair.frame0.points, pred.flow, pair.ego_motion)
+        if pair.frame0.flow is None:  # no EPE: the harm scores say what the poses allow
+            hcfg = HarmConfig(region=region)
+            harm = frame_harm(pair, labels, pred, hcfg)
+            metrics.update(harm_metrics(harm, hcfg))
     seconds["metrics"] = time.perf_counter() - t0
     return FrameState(
         index, pair, labels, labels1, pred, losses, epe, gt_dyn, objects, confusion, metrics,
-        trace, seconds,
+        trace, seconds, residual, harm,
     )  # fmt: skip
 
 

@@ -155,7 +155,9 @@ def log_scene(
         states = inspect_scene(scene, selected, coarse, model, lab, context,
                                progress=Bar("log"), predictions=read_a)  # fmt: skip
         first = next(states)  # validates the range before a recording is opened
-        rec = open_stream(sink, default_blueprint(compare=ab))
+        # no flow labels, a model and poses (a real sequence): the harm layout
+        bp = default_blueprint(compare=ab, harm=first.harm is not None, losses=bool(first.losses))
+        rec = open_stream(sink, bp)
         ok = False
         try:
             log_static(rec, configs)

@@ -1,6 +1,11 @@
 """The default Rerun blueprint: the scene in 3D with the layers a developer starts from,
 error and loss views one tab away, time series of losses and metrics, the frame's
-document and the selection panel (hovering a point shows its ψ ratio, EPE or loss)."""
+document and the selection panel (hovering a point shows its ψ ratio, EPE or loss).
+
+A recording without flow labels but with a model and poses (``harm``: a real sequence)
+has no EPE or segmentation to plot: its Scene view shows the points of t coloured by
+‖F − F_ego‖ instead of their plain colour, and the harm scores take the metric views'
+place."""
 
 from __future__ import annotations
 
@@ -10,7 +15,7 @@ from . import entities as E
 # pc0 holds frame t off the ground and ground the rest: shown together, the whole sweep.
 SCENE_LAYERS = (E.PC0, E.GROUND, E.CLUSTERS, E.FLOW_PRED, E.FLOW_GT, E.TRAJECTORY)
 HIDDEN_IN_SCENE = (
-    E.PC1, E.DYNAMIC, E.CLUSTERS_RAW, E.ICP_RESIDUALS, E.GRU, E.FLOW_EPE,
+    E.PC1, E.DYNAMIC, E.CLUSTERS_RAW, E.ICP_RESIDUALS, E.GRU, E.FLOW_EPE, E.FLOW_RESIDUAL,
     E.FLOW_CONFUSION, E.INSTANCES, E.LOSS, E.COMPARE,
 )  # fmt: skip
 
@@ -66,14 +71,34 @@ def compare_tab(rrb):
     )
 
 
-def default_blueprint(compare: bool = False):
-    """The layout above; with ``compare`` (an A/B recording) the Compare tab opens first."""
+def harm_views(rrb) -> tuple[list, list]:
+    """(the harm series for the metric column, the harm tabs beside the frame's
+    document): ``metrics/harm`` of :mod:`semanticflow_core.inspect.harm_view`."""
+    deviation = rrb.TimeSeriesView(
+        name="Harm: ‖F − F_ego‖ median, p90 (m)", origin=E.HARM,
+        contents=["+ $origin/**", "- $origin/share/**", "- $origin/band/**",
+                  "- $origin/static_instances"],
+    )  # fmt: skip
+    shares = rrb.TimeSeriesView(name="Harm: share above (all; ψ-static)", origin=f"{E.HARM}/share")
+    bands = rrb.TimeSeriesView(name="Harm by band (ψ-static moved)", origin=f"{E.HARM}/band")
+    instances = rrb.TimeSeriesView(
+        name="Instances on ψ-static", origin=f"{E.HARM}/static_instances"
+    )
+    return [deviation, shares], [bands, instances]
+
+
+def default_blueprint(compare: bool = False, harm: bool = False, losses: bool = True):
+    """The layout above; with ``compare`` (an A/B recording) the Compare tab opens first;
+    with ``harm`` (no flow labels; a model and poses) the harm layout of the module doc;
+    without ``losses`` (no checkpoint, or predictions read from a file) no loss series."""
     from .setup import import_rerun
 
     import_rerun()
     import rerun.blueprint as rrb
 
     hidden = {p: rrb.EntityBehavior(visible=False) for p in HIDDEN_IN_SCENE}
+    if harm:  # the same points as pc0, in the residual's colours
+        hidden[E.PC0] = hidden.pop(E.FLOW_RESIDUAL)
     scene = rrb.Spatial3DView(
         name="Scene", origin=E.WORLD, overrides=hidden, eye_controls=_eye(rrb),
         background=(18, 18, 24),
@@ -81,14 +106,16 @@ def default_blueprint(compare: bool = False):
     errors = rrb.Spatial3DView(
         name="Errors",
         origin=E.WORLD,
-        contents=[f"+ {E.FLOW_EPE}", f"+ {E.FLOW_CONFUSION}", f"+ {E.INSTANCES}/**",
-                  f"+ {E.EGO}", f"+ {E.TRAJECTORY}"],
+        contents=[f"+ {E.FLOW_EPE}", f"+ {E.FLOW_RESIDUAL}", f"+ {E.FLOW_CONFUSION}",
+                  f"+ {E.INSTANCES}/**", f"+ {E.EGO}", f"+ {E.TRAJECTORY}"],
         overrides={E.FLOW_CONFUSION: rrb.EntityBehavior(visible=False),
-                   E.INSTANCES: rrb.EntityBehavior(visible=False)},
+                   E.INSTANCES: rrb.EntityBehavior(visible=False),
+                   # with the EPE (the same points) the residual is one click away
+                   **({} if harm else {E.FLOW_RESIDUAL: rrb.EntityBehavior(visible=False)})},
         eye_controls=_eye(rrb),
         background=(18, 18, 24),
     )  # fmt: skip
-    losses = rrb.Spatial3DView(
+    loss_view = rrb.Spatial3DView(
         name="Losses",
         origin=E.WORLD,
         contents=[f"+ {E.LOSS}/**", f"+ {E.EGO}"],
@@ -102,23 +129,34 @@ def default_blueprint(compare: bool = False):
         eye_controls=_eye(rrb),
         background=(18, 18, 24),
     )  # fmt: skip
+    if harm:  # no EPE, segmentation or pseudo-label quality without flow labels
+        metric_views, tabs = harm_views(rrb)
+    else:
+        metric_views = [
+            rrb.TimeSeriesView(
+                name="Flow EPE (m)",
+                origin=f"{E.METRICS}/flow",
+                contents=["+ $origin/**", "- $origin/bucket/**"],
+            ),
+            rrb.TimeSeriesView(name="Segmentation", origin=f"{E.METRICS}/seg"),
+            rrb.TimeSeriesView(name="Pseudo-labels", origin=f"{E.METRICS}/coarse"),
+        ]
+        tabs = [rrb.TimeSeriesView(name="Bucketed EPE", origin=f"{E.METRICS}/flow/bucket")]
+    if losses:
+        metric_views.insert(0, rrb.TimeSeriesView(name="Losses", origin=f"{E.METRICS}/loss"))
     series = rrb.Vertical(
-        rrb.TimeSeriesView(name="Losses", origin=f"{E.METRICS}/loss"),
-        rrb.TimeSeriesView(
-            name="Flow EPE (m)",
-            origin=f"{E.METRICS}/flow",
-            contents=["+ $origin/**", "- $origin/bucket/**"],
-        ),
-        rrb.TimeSeriesView(name="Segmentation", origin=f"{E.METRICS}/seg"),
-        rrb.TimeSeriesView(name="Pseudo-labels", origin=f"{E.METRICS}/coarse"),
+        *metric_views,
         rrb.Tabs(
             rrb.TextDocumentView(name="Frame", origin=E.DOC),
             rrb.TextDocumentView(name="Config", origin=E.CONFIG_DOC),
-            rrb.TimeSeriesView(name="Bucketed EPE", origin=f"{E.METRICS}/flow/bucket"),
+            *tabs,
         ),
     )
     main = rrb.Horizontal(
-        rrb.Tabs(scene, errors, losses, gru), series, column_shares=[3, 1], name="Scene"
+        rrb.Tabs(scene, errors, *([loss_view] if losses else []), gru),
+        series,
+        column_shares=[3, 1],
+        name="Scene",
     )
     top = rrb.Tabs(compare_tab(rrb), main) if compare else main
     return rrb.Blueprint(

@@ -35,6 +35,7 @@ GRU_LABELS = "world/ego/model/gru/labels"
 FLOW_PRED = "world/ego/flow/pred"
 FLOW_GT = "world/ego/flow/gt"
 FLOW_EPE = "world/ego/flow/epe"
+FLOW_RESIDUAL = "world/ego/flow/residual"  # ‖F − F_ego‖ per point of t (needs an ego motion)
 FLOW_CONFUSION = "world/ego/flow/confusion"
 INSTANCES = "world/ego/instances"
 INSTANCES_PRED = "world/ego/instances/pred"  # the instances bench scores
@@ -46,6 +47,7 @@ EPE_DELTA = "world/ego/compare/epe_delta"  # B's EPE minus A's (or ‖F_B − F_
 DOC = "docs/frame"
 CONFIG_DOC = "docs/config"
 METRICS = "metrics"
+HARM = "metrics/harm"  # without flow labels: metrics/harm/median, .../share/above_0.1, ...
 TRAIN = "train"  # the live training view: train/loss/<term>, train/val/...
 
 SEG_METRICS = ("ap", "pq", "f1", "precision", "recall", "miou", "ri")

@@ -8,7 +8,8 @@ import numpy as np
 from semanticflow_core.inspect import FrameState
 from semanticflow_core.inspect.state import UNSCORED
 
-from ..frame_geometry import motion_vectors
+from .. import palette
+from ..frame_geometry import RESIDUAL_MAX_M, motion_vectors
 from .config import LogConfig
 
 # ψ's sources: the class ids of world/ego/coarse/dynamic.
@@ -20,6 +21,35 @@ PSI_NAMES = {
     PSI_VOTE: "added by the cluster vote",
     PSI_FILE: "ψ (labels file: no source)",
 }
+
+
+#: ``world/ego/flow/residual`` draws ‖F − F_ego‖ as a class per centimetre (ids 1..30 for
+#: [0, 1), [1, 2) ... [29, 30) cm, 31 for 0.3 m and above), coloured by the EPE's map at
+#: the bin's centre: 2 bytes a point instead of a colour and a value (8), so the default
+#: recording keeps within its 40 bytes a point, and hovering a point still names its bin.
+RESIDUAL_BIN_M = 0.01
+_RESIDUAL_BINS = int(round(RESIDUAL_MAX_M / RESIDUAL_BIN_M))
+
+
+def residual_classes(residual: np.ndarray) -> np.ndarray:
+    """(N,) uint16 class ids of ‖F − F_ego‖ values (m): 1 + the centimetre below the
+    value, 31 from 0.3 m up (:data:`RESIDUAL_BIN_M`)."""
+    k = np.floor(np.asarray(residual, np.float64) / RESIDUAL_BIN_M)
+    return (np.clip(k, 0, _RESIDUAL_BINS) + 1).astype(np.uint16)
+
+
+def residual_legend() -> dict[int, tuple[str, tuple[int, int, int]]]:
+    """id -> (label, colour) of :func:`residual_classes`: the bin and the colour of its
+    centre on ``palette.residual_colours`` (the top class has the top colour)."""
+    cm = lambda k: f"{k * RESIDUAL_BIN_M * 100:g}"  # noqa: E731
+    centres = (np.arange(_RESIDUAL_BINS + 1) + 0.5) * RESIDUAL_BIN_M
+    colours = palette.residual_colours(np.minimum(centres, RESIDUAL_MAX_M))
+    out = {}
+    for k in range(_RESIDUAL_BINS + 1):
+        label = (f"‖F − F_ego‖ {cm(k)}–{cm(k + 1)} cm" if k < _RESIDUAL_BINS
+                 else f"‖F − F_ego‖ ≥ {cm(k)} cm")  # fmt: skip
+        out[k + 1] = (label, tuple(int(c) for c in colours[k]))
+    return out
 
 
 def arrow_vectors(

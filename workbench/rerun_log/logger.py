@@ -26,6 +26,8 @@ from .layers import (
     arrow_vectors,
     ids_in,
     psi_sources,
+    residual_classes,
+    residual_legend,
     scored,
 )
 
@@ -50,6 +52,7 @@ def log_static(rec, configs: dict[str, dict]) -> None:
     rec.log(E.DYNAMIC, _context({k: (v, palette.DYNAMIC_SOURCES[k]) for k, v in PSI_NAMES.items()}),
             static=True)  # fmt: skip
     rec.log(E.FLOW_CONFUSION, _context(palette.CONFUSION), static=True)
+    rec.log(E.FLOW_RESIDUAL, _context(residual_legend()), static=True)
     text = "\n\n".join(
         f"### {name}\n```json\n{json.dumps(cfg, indent=1, sort_keys=True)}\n```"
         for name, cfg in configs.items()
@@ -107,6 +110,7 @@ class FrameLogger:
         self.log_coarse(state)
         if state.prediction is not None:
             self.log_flow(state)
+            self.log_residual(state)
             self.log_instances(state)
             if "losses" in self.groups:
                 self.log_losses(state)
@@ -208,6 +212,17 @@ class FrameLogger:
                 at(E.FLOW_EPE), pts[ok], palette.epe_colours(state.epe[ok]),
                 epe_m=state.epe[ok],
             )  # fmt: skip
+
+    def log_residual(self, state: FrameState) -> None:
+        """The points of t off the ground (pc0's) coloured by ``‖F − F_ego‖``, dark at 0
+        and brightest from 0.3 m: where the prediction moves what the poses say is static.
+        One class per centimetre (:func:`residual_classes`; hovering a point names its
+        bin). Needs a prediction and the pair's ego motion."""
+        if "flow" not in self.groups or state.residual is None:
+            return
+        pts = state.pair.frame0.points
+        m = ~state.labels.ground.astype(bool) & np.isfinite(state.residual)
+        self._points(E.FLOW_RESIDUAL, pts[m], class_ids=residual_classes(state.residual[m]))
 
     def log_gt(self, state: FrameState) -> None:
         """Ground-truth arrows, the confusion (of the model, else of ψ) and the moving
@@ -330,6 +345,15 @@ def frame_markdown(state: FrameState, configs: dict[str, dict] | None = None) ->
     ]
     if not state.has_ground_truth:
         lines.append("_No ground truth: EPE, confusion and metrics are not shown._")
+    if state.harm is not None:
+        h = state.harm
+        lines.append(
+            f"Harm, from the poses' ego flow: ‖F − F_ego‖ over the {h.points} non-ground "
+            "points in the box (median and p90 in m, `share/above_<t>` the share above t m), "
+            "the share of the points ψ calls static moved above the threshold (overall and "
+            "`band/` by range and height above the ground), and the predicted instances "
+            "lying on ψ-static points (semanticflow_core/eval/harm.py)."
+        )
     if state.prediction is None:
         lines.append("_No checkpoint: the model, its losses and its flow are not shown._")
     groups: dict[str, list[tuple[str, float]]] = {}

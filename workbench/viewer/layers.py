@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from semanticflow_core.data.frame import DYNAMIC_SPEED_MPS
+from semanticflow_core.eval.harm import HarmConfig
 from semanticflow_core.inspect.compare import EPE_DELTA, FLOW_DIFF
 from semanticflow_core.inspect.state import FrameState
 
@@ -36,6 +37,8 @@ NEEDS_GT = {"flow_gt", "error"}
 NEEDS_MODEL = {"flow_pred", "error"}
 
 LOSS_PREFIX = "loss: "
+#: The colour-by choice of ‖F − F_ego‖ (``FrameState.residual``): a prediction and poses.
+RESIDUAL = "|F − F_ego|"
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,8 @@ def colour_options(state: FrameState) -> list[str]:
         out += ["predicted label", "predicted instance"]
         if state.epe is not None:
             out.append("EPE")
+        if state.residual is not None:
+            out.append(RESIDUAL)
     out += [LOSS_PREFIX + k for k in state.losses]
     return out
 
@@ -99,6 +104,8 @@ def colours(state: FrameState, by: str) -> np.ndarray:
         return palette.instance_colours(state.prediction.instance)
     if by == "EPE" and state.epe is not None:
         return palette.epe_colours(state.epe)
+    if by == RESIDUAL and state.residual is not None:
+        return palette.residual_colours(state.residual)
     if by.startswith(LOSS_PREFIX) and by[len(LOSS_PREFIX) :] in state.losses:
         return palette.heat(state.losses[by[len(LOSS_PREFIX) :]].per_point)
     raise ValueError(f"colour-by {by!r} is not available for frame {state.index}")
@@ -186,3 +193,36 @@ def build_layers(state: FrameState, colour_by: str = "instance", max_arrows: int
         if a.total > len(a.segments):
             notes.append(f"{LAYER_TITLES[name]}: {len(a.segments)} of {a.total} arrows drawn")
     return Layers(clouds, arrows, notes)
+
+
+def _pct(x: float) -> str:
+    return "n/a" if not np.isfinite(x) else f"{100 * x:.1f} %"
+
+
+def harm_lines(state: FrameState) -> list[str]:
+    """The status panel's lines on the frame's harm scores (``FrameState.harm``: no flow
+    labels, a prediction and poses); without them, why there are none (no lines when the
+    scene has flow labels: the EPE is in the metrics)."""
+    h = state.harm
+    if h is None:
+        if state.pair.frame0.flow is not None or state.prediction is None:
+            return []
+        return ["- no poses: no ‖F − F_ego‖ and no harm scores"]
+    thr = ", ".join(f"{t:g}" for t in h.thresholds_m)
+    out = [
+        f"**harm** (no flow labels: ‖F − F_ego‖ against the poses, {h.points} non-ground "
+        "points in the box)",
+        f"- median {h.median_m:.3f} m, p90 {h.high_m:.3f} m",
+        f"- above {thr} m: " + " / ".join(_pct(h.share_above(t)) for t in h.thresholds_m),
+    ]
+    if h.static is not None:
+        moved = HarmConfig().harm_threshold_m  # frame_state's threshold (the default)
+        out.append(f"- ψ-static moved > {moved:g} m: {_pct(h.static.share)} of "
+                   f"{h.static.points} points")  # fmt: skip
+        for what, bands in (("range", h.range_bands), ("height", h.height_bands)):
+            out.append(f"- by {what}: " + ", ".join(f"{b.label} {_pct(b.share)}" for b in bands))
+    if h.instances is not None:
+        ids = ", ".join(str(x.instance_id) for x in h.instances)
+        out.append(f"- predicted instances on ψ-static points: {len(h.instances)}"
+                   + (f" (ids {ids})" if ids else ""))  # fmt: skip
+    return out
