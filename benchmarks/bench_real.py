@@ -1,14 +1,17 @@
 """Real data, do no harm: a checkpoint on KITTI sweeps (poses, no flow labels) and the
-Argoverse 2 pair (flow labels) of ``../shared/data``, never trained or tuned on.
+Argoverse 2 pair (flow labels) of ``../shared/data``. The shipped tiny.pt trained on
+KITTI frames 0–19 and the AV2 pair; frames 20–29 are held out.
 
 KITTI: the harm scores of :mod:`semanticflow_core.eval.harm` per pair and pooled, for the
-network raw, rigidly refined (``infer --refine rigid``) and ICP-Flow-style, against
-F_ego from KITTI's poses, with the coarse ψ of the whole converted sequence (default
-CoarseConfig; ψ needs the frames around a pair, so every frame is labelled whatever
-``--frames`` says). Target: on the held-out frames 20–29 (pairs 20..28), the share of the
-non-ground points outside ψ with ‖F − F_ego‖ > 0.1 m is ≤ 1 %.
+network raw, gated (``infer --gate foreground`` and ``verified``), rigidly refined
+(``infer --refine rigid``) and ICP-Flow-style, against F_ego from KITTI's poses, with
+the coarse ψ of the whole converted sequence (default CoarseConfig; ψ needs the frames
+around a pair, so every frame is labelled whatever ``--frames`` says). Target: on the
+held-out frames 20–29 (pairs 20..28), the share of the non-ground points outside ψ with
+‖F − F_ego‖ > 0.1 m is ≤ 1 %.
 
-AV2: BS, FS and FD of ego motion only, ICP-Flow-style and the network; then BS and FD
+AV2: BS, FS and FD of ego motion only, ICP-Flow-style and the network (raw, and behind
+the two do-no-harm gates of ``model/gate.py``, foreground and verified); then BS and FD
 with the whole pair shifted vertically by −2, −1, +1 and +2 m (both frames' points, the
 poses, the sensor pose and the stored ego motion move with it; the scene's ground mask
 and flow labels stay). Targets: the network's BS ≤ 0.01 at every shift, and its FD ≤
@@ -43,6 +46,7 @@ SHIFTS_M = (-2.0, -1.0, 1.0, 2.0)
 METHODS = {
     "semanticflow": "SF raw",
     "semanticflow_gated": "SF gated",
+    "semanticflow_verified": "SF verified",
     "semanticflow_rigid": "SF + rigid",
     "icpflow": "ICP-Flow",
 }
@@ -72,6 +76,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
 
     hcfg = HarmConfig()
     gate = GateConfig(mode="foreground")
+    verified = GateConfig(mode="verified")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "kitti.h5"
         convert_kitti(seq, path)
@@ -88,6 +93,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
                 flows = {
                     "semanticflow": (p.flow, p.instance),
                     "semanticflow_gated": (gated_flow(pair, p, gate), p.instance),
+                    "semanticflow_verified": (gated_flow(pair, p, verified), p.instance),
                     "semanticflow_rigid": (refined_flow(pair, p, RefineConfig()), p.instance),
                     "icpflow": (icp_flow(f0.points, f1.points, pair.ego_motion, g0, g1), None),
                 }
@@ -146,6 +152,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
         f"points outside ψ with d > {t:g} m: SF raw {_pct(sf)} "
         f"(≤ {_pct(KITTI_TARGET)}: {'met' if sf <= KITTI_TARGET else 'MISSED'}); "
         f"SF gated {_pct(share['semanticflow_gated'])}, "
+        f"SF verified {_pct(share['semanticflow_verified'])}, "
         f"SF + rigid {_pct(share['semanticflow_rigid'])}, ICP-Flow {_pct(share['icpflow'])}"
     )
 
@@ -179,7 +186,7 @@ def av2(log: Path, model, cfg, name: str) -> None:
     from semanticflow_core.bench.run import run_bench
     from semanticflow_core.data.av2 import convert_av2
 
-    methods = ["ego", "icpflow", "semanticflow", "semanticflow_gated"]
+    methods = ["ego", "icpflow", "semanticflow", "semanticflow_gated", "semanticflow_verified"]
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "av2.h5"
         convert_av2(log, base)
@@ -198,18 +205,24 @@ def av2(log: Path, model, cfg, name: str) -> None:
     )
     shift_cols = [("semanticflow", "bs"), ("semanticflow", "fd")]
     shift_cols += [("semanticflow_gated", "bs"), ("semanticflow_gated", "fd")]
+    shift_cols += [("semanticflow_verified", "bs"), ("semanticflow_verified", "fd")]
     shift_cols += [("icpflow", "bs"), ("icpflow", "fd"), ("ego", "fd")]
     table(
         "AV2 pair shifted vertically (m): BS and FD (EPE in m)",
-        ["shift", "SF BS", "SF FD", "gated BS", "gated FD", "ICP-Flow BS", "ICP-Flow FD", "ego FD"],
+        [
+            "shift",
+            *("SF BS", "SF FD", "gated BS", "gated FD", "verified BS", "verified FD"),
+            *("ICP-Flow BS", "ICP-Flow FD", "ego FD"),
+        ],
         [[f"{dz:+g}", *(r[m][k] for m, k in shift_cols)] for dz, r in sorted(runs.items())],
     )
     worst_bs = max(r["semanticflow"]["bs"] for r in runs.values())
     fd_ok = all(r["semanticflow"]["fd"] <= r["icpflow"]["fd"] for r in runs.values())
     worst_gap = max(r["semanticflow"]["fd"] - r["icpflow"]["fd"] for r in runs.values())
-    g_bs = max(r["semanticflow_gated"]["bs"] for r in runs.values())
-    g_gap = max(r["semanticflow_gated"]["fd"] - r["icpflow"]["fd"] for r in runs.values())
-    print(f"\nAV2, gated: worst BS {g_bs:.4f}, worst FD − ICP-Flow FD {g_gap:+.4f}")
+    for m in ("semanticflow_gated", "semanticflow_verified"):
+        g_bs = max(r[m]["bs"] for r in runs.values())
+        g_gap = max(r[m]["fd"] - r["icpflow"]["fd"] for r in runs.values())
+        print(f"\nAV2, {m}: worst BS {g_bs:.4f}, worst FD − ICP-Flow FD {g_gap:+.4f}")
     print(
         f"\nAV2 targets: SF BS ≤ {AV2_BS_TARGET} at every shift: worst {worst_bs:.4f} "
         f"({'met' if worst_bs <= AV2_BS_TARGET else 'MISSED'}); SF FD ≤ ICP-Flow FD at every "

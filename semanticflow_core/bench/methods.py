@@ -9,6 +9,7 @@ FLOW_METHODS = (
     "semanticflow",
     "semanticflow_rigid",
     "semanticflow_gated",
+    "semanticflow_verified",
 )
 # Moving-object instances: the coarse pseudo-labels, the clustering baselines, the
 # model's instances and the paper's argmax decoding.

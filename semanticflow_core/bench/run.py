@@ -3,8 +3,9 @@ with the run time per frame beside the accuracy.
 
 Flow methods: ``ego`` (ego motion only), ``nsfp``, ``icpflow``, ``semanticflow`` (needs a
 checkpoint), ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
-rigid``) and ``semanticflow_gated`` (its residual kept on its foreground only, ``infer
---gate foreground``). Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
+rigid``), ``semanticflow_gated`` (its residual kept on its foreground only, ``infer
+--gate foreground``) and ``semanticflow_verified`` (``infer --gate verified``).
+Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
 ``ward``, ``semanticflow`` (the mask head's foreground grouped by distance and flow,
 :mod:`..model.instances`) and ``semanticflow_argmax`` (the paper's l̂ = argmax m). Flow
 is scored by the 3-way EPE and dynamic IoU, segmentation against the moving objects,
@@ -37,7 +38,13 @@ from ..eval.scoring import score_pair
 from ..eval.segmentation import binary_counts
 from .methods import FLOW_METHODS, SEG_METHODS
 
-MODEL_METHODS = ("semanticflow", "semanticflow_rigid", "semanticflow_gated", "semanticflow_argmax")
+MODEL_METHODS = (
+    "semanticflow",
+    "semanticflow_rigid",
+    "semanticflow_gated",
+    "semanticflow_verified",
+    "semanticflow_argmax",
+)
 
 
 @dataclass
@@ -171,8 +178,9 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
     )
     if m == "semanticflow_rigid":
         return refined_flow(pair, p, RefineConfig()), None, None
-    if m == "semanticflow_gated":
-        return gated_flow(pair, p, GateConfig(mode="foreground")), None, None
+    if m in ("semanticflow_gated", "semanticflow_verified"):
+        mode = "foreground" if m == "semanticflow_gated" else "verified"
+        return gated_flow(pair, p, GateConfig(mode=mode)), None, None
     if m == "semanticflow_argmax":
         return None, p.label, p.score
     return p.flow, p.instance, p.instance_score

@@ -149,8 +149,10 @@ def gated_flow(pair: FramePair, p: Prediction, cfg: GateConfig, flow=None) -> np
     """``flow`` (default ``p.flow``) with the ego flow wherever the gate drops ΔF."""
     pc0 = pair.frame0.points
     ego = transform_points(p.ego_motion, pc0) - pc0
-    keep = gate_keep(p.fg_prob, p.instance, cfg)
-    return gated(p.flow if flow is None else flow, ego, keep)
+    flow = p.flow if flow is None else flow
+    pc1 = pair.frame1.points if p.seen1 is None else pair.frame1.points[p.seen1]
+    keep = gate_keep(p.fg_prob, p.instance, cfg, (pc0, flow, ego, pc1))
+    return gated(flow, ego, keep)
 
 
 def has_ego_motion(scene: Scene) -> bool:

@@ -88,10 +88,12 @@ def register(sub) -> None:
     )
     i.add_argument(
         "--gate",
-        choices=("off", "foreground", "instance"),
+        choices=("off", "foreground", "instance", "verified"),
         default="off",
         help="do no harm: keep the network's residual flow only where its mask head calls "
-        "the point foreground, or on its moving instances; elsewhere the ego flow "
+        "the point foreground, or on its moving instances, or (verified) on its foreground "
+        "and the instances whose motion explains t+1 better than standing still; elsewhere "
+        "the ego flow "
         "(docs/model.md; default %(default)s)",
     )
     add_drop_invalid(i)
