@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semanticflow_core.data import Frame, SceneWriter
+from semanticflow_core.data import Frame, SceneWriter, open_scene
 from semanticflow_core.sim import LidarConfig, SimConfig, simulate_scene
 
 REPO = Path(__file__).resolve().parents[1]
@@ -91,3 +91,15 @@ def fuzz(examples: int):
         deadline=None,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
     )
+
+
+def strip_flow_labels(src: Path, dst: Path) -> Path:
+    """A copy of scene ``src`` without its flow labels (poses and ground kept): what a
+    user's own real logs look like."""
+    with open_scene(src) as scene, SceneWriter(dst) as w:
+        for i in range(len(scene)):
+            f = scene.frame(i)
+            w.add(
+                dataclasses.replace(f, flow=None, flow_valid=None, category=None, instance_id=None)
+            )
+    return dst

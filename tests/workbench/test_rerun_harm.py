@@ -4,7 +4,6 @@ gives): the harm scalars are harm.py's figures for each frame, and the points co
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import h5py
@@ -12,10 +11,11 @@ import numpy as np
 import pytest
 
 from semanticflow_core.coarse.labels_file import open_labels
-from semanticflow_core.data import SceneWriter, open_scene
+from semanticflow_core.data import open_scene
 from semanticflow_core.eval.harm import HarmConfig, pair_harm
 from semanticflow_core.inspect.harm_view import harm_metrics
 from semanticflow_core.sim import LidarConfig, SimConfig, simulate_scene
+from tests.conftest import strip_flow_labels
 from workbench import palette
 from workbench.cli import main
 from workbench.rerun_log import entities as E
@@ -41,10 +41,7 @@ def logged(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("harm")
     sim, scene = tmp / "sim.h5", tmp / "nogt.h5"
     simulate_scene(SimConfig(frames=4, seed=11, lidar=LidarConfig(azimuth_steps=450)), sim)
-    with open_scene(sim) as src, SceneWriter(scene) as w:
-        for i in range(len(src)):
-            w.add(dataclasses.replace(src.frame(i), flow=None, flow_valid=None, category=None,
-                                      instance_id=None))  # fmt: skip
+    strip_flow_labels(sim, scene)
     labels, pred, out = tmp / "nogt.labels.h5", tmp / "pred.h5", tmp / "nogt.rrd"
     assert main(["label", str(scene), "--out", str(labels)]) == 0
     assert main(["infer", str(scene), "--checkpoint", str(CKPT), "--out", str(pred)]) == 0

@@ -3,16 +3,16 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from semanticflow_core.data import SceneWriter, open_scene
+from semanticflow_core.data import open_scene
 from semanticflow_core.eval.harm import pair_harm
 from semanticflow_core.inspect import load_setup
 from semanticflow_core.sim import LidarConfig, SimConfig, simulate_scene
+from tests.conftest import strip_flow_labels
 from workbench import palette
 from workbench.viewer import ViewerApp
 from workbench.viewer.layers import RESIDUAL
@@ -28,10 +28,7 @@ def scenes(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("view_harm")
     sim, bare = tmp / "sim.h5", tmp / "nogt.h5"
     simulate_scene(SimConfig(frames=3, seed=11, lidar=LidarConfig(azimuth_steps=450)), sim)
-    with open_scene(sim) as src, SceneWriter(bare) as w:
-        for i in range(len(src)):
-            w.add(dataclasses.replace(src.frame(i), flow=None, flow_valid=None, category=None,
-                                      instance_id=None))  # fmt: skip
+    strip_flow_labels(sim, bare)
     return sim, bare
 
 
@@ -55,11 +52,9 @@ def test_residual_colours_and_harm_status_without_flow_labels(scenes):
             np.testing.assert_allclose(st.residual, d, atol=1e-5)
             np.testing.assert_array_equal(cols, palette.residual_colours(st.residual))
             # brighter where F is further from F_ego: 0 dark, 0.3 m and more the brightest
-            lum = _luminance(cols)
-            lo, mid, hi = d < 0.01, (d > 0.1) & (d < 0.2), d >= 0.3
-            assert lo.any() and mid.any() and hi.any()
-            assert lum[lo].max() < lum[mid].min() and lum[mid].max() < lum[hi].min()
-            assert (lum[hi] == lum[hi][0]).all()
+            # (on known values: what the model predicts on this frame is the model's affair)
+            lum = _luminance(palette.residual_colours(np.float32([0, 0.005, 0.15, 0.3, 0.9])))
+            assert lum[0] <= lum[1] < lum[2] < lum[3] == lum[4]
             # the status panel: this frame's harm, as harm.py scores it
             h = pair_harm(f0.points, st.prediction.flow, pair.ego_flow(), f0.ground_mask,
                           st.labels.dufo, st.prediction.instance)  # fmt: skip
