@@ -99,6 +99,7 @@ checkpoint: $(STAMP)
 	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
 	$(BIN)/semanticflow simulate $(STREET_DATA) --scenes 32 --frames 8 --seed 11500 --street real
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
+	mkdir -p $(dir $(REAL_KITTI)) $(dir $(REAL_AV2))
 	[ -f $(REAL_KITTI) ] || $(BIN)/semanticflow convert kitti $(KITTI_SEQ) $(REAL_KITTI) --frames 0:20
 	[ -f $(REAL_AV2) ] || $(BIN)/semanticflow convert av2 $(AV2_LOG) $(REAL_AV2)
 	$(BIN)/semanticflow label --jobs 2 $(TRAIN_DATA)/scene_???.h5 $(STREET_DATA)/scene_???.h5 \
