@@ -116,9 +116,7 @@ def label_scene(
                 )
                 init.append(est.transform)
             c.lap("icp")
-        poses.append(
-            f.pose if has_poses else (poses[-1] @ inv_se3(init[-1]) if poses else np.eye(4))
-        )
+        poses.append(f.pose if has_poses else chain_pose(poses[-1] if poses else None, init))
         dufo.integrate(f.points[~g], poses[-1], f.sensor_pose)
         c.lap("dufomap")
         for k, v in c.seconds.items():
@@ -178,6 +176,25 @@ def label_scene(
     yield _finish(window, n - 1, init, has_poses, cfg, trace)
 
 
+def chain_pose(prev: np.ndarray | None, motions: list[np.ndarray]) -> np.ndarray:
+    """World←ego pose of the next frame of a scene without poses: the previous pose
+    composed with the inverse of the last ego motion (which maps t−1's coordinates into
+    t's); the identity for the first frame."""
+    if prev is None:
+        return np.eye(4)
+    return prev @ inv_se3(motions[-1])
+
+
+def neighbour_motion(motions: list[np.ndarray], t: int, j: int) -> np.ndarray | None:
+    """(4, 4) mapping frame ``j``'s coordinates (j = t ± 1) into frame ``t``'s, from the
+    ego motions ``motions[k]`` (frame k's coordinates into k+1's); None past either end."""
+    if j == t - 1:
+        return motions[t - 1] if t >= 1 else None
+    if j == t + 1:
+        return inv_se3(motions[t]) if t < len(motions) else None
+    raise ValueError(f"neighbour_motion: frame {j} is not next to frame {t}")
+
+
 def _finish(
     window: dict[int, _Work],
     t: int,
@@ -190,10 +207,8 @@ def _finish(
     cur = window[t]
     c = _Clock()
     neighbours = []
-    for j, motion in (
-        (t - 1, init[t - 1] if t >= 1 else None),
-        (t + 1, inv_se3(init[t]) if t < len(init) else None),
-    ):
+    for j in (t - 1, t + 1):
+        motion = neighbour_motion(init, t, j)
         if j in window and motion is not None:  # neighbour's clusters in t's coordinates
             other = window[j]
             m = other.raw > 0

@@ -8,10 +8,11 @@ import pytest
 
 from semanticflow_core.coarse.config import PRESETS, CoarseConfig
 from semanticflow_core.coarse.labels_file import open_labels, up_to_date, write_labels
-from semanticflow_core.coarse.pipeline import label_scene
+from semanticflow_core.coarse.pipeline import chain_pose, label_scene, neighbour_motion
 from semanticflow_core.coarse.report import quality_report
 from semanticflow_core.data import SceneWriter, open_scene
 from semanticflow_core.errors import InputError
+from semanticflow_core.geometry import inv_se3, rot_zyx, transform_points
 from semanticflow_core.sim import WorldConfig, simulate_scene
 from semanticflow_core.trace import Trace
 from tests.conftest import SMALL_SIM
@@ -41,9 +42,12 @@ def test_every_frame_gets_labels_that_fit_the_scene(labelled):
 def test_quality_on_the_simulator(labelled):
     scene, labels, _ = labelled
     s = quality_report(scene, labels).summary()
-    assert s["psi_iou"] > 0.6 and s["psi_precision"] > 0.8
-    assert s["ego_trans_err_m"] < 0.05 and s["ego_rot_err_deg"] < 0.2
-    assert s["cluster_f1"] > 0.4
+    # Measured: ψ IoU 0.982, precision 0.990, recall 0.992; ego 1.9 mm (max 3.0 mm) and
+    # 0.006° (max 0.008°); cluster F1 0.917 (0.88 before consensus), PQ 0.813.
+    assert s["psi_iou"] > 0.97 and s["psi_precision"] > 0.98 and s["psi_recall"] > 0.98
+    assert s["ego_trans_err_max_m"] < 0.005 and s["ego_rot_err_max_deg"] < 0.015
+    assert s["cluster_f1"] > 0.88 and s["cluster_pq"] > 0.78
+    assert s["cluster_f1"] > s["cluster_f1_before_consensus"]  # consensus helps here
 
 
 def test_trace_holds_every_stage(labelled):
@@ -82,7 +86,7 @@ def _strip(src, dst, frames=None, pose=True):
     return open_scene(dst)
 
 
-def test_scene_without_poses_estimates_ego_motion(sim_scene, tmp_path):
+def test_scene_without_poses_estimates_ego_motion(sim_scene, tmp_path, labelled):
     truth = open_scene(sim_scene)
     scene = _strip(sim_scene, tmp_path / "noposes.h5", pose=False)
     assert scene.pair(0).ego_motion is None
@@ -91,7 +95,49 @@ def test_scene_without_poses_estimates_ego_motion(sim_scene, tmp_path):
         gt = truth.pair(i).ego_motion
         assert lab.ego_source == "icp"
         assert np.linalg.norm(lab.ego_motion[:3, 3] - gt[:3, 3]) < 0.05
-    assert labels[1].dufo.sum() > 100  # DUFOMap ran on chained ICP poses
+    # DUFOMap ran on poses chained from ICP: ψ as with the true poses (IoU 1.0 measured;
+    # poses chained the wrong way round give 0.96)
+    with_poses = labelled[1]
+    for i, lab in enumerate(labels):
+        a, b = lab.dufo.astype(bool), with_poses.frame(i).dufo.astype(bool)
+        assert b.sum() > 100 and (a & b).sum() / (a | b).sum() > 0.99
+
+
+def _turning_drive(n=5):
+    """World←ego poses of an ego that yaws 8° and pitches 0.6° a frame while it drives,
+    and one static world seen from each of them."""
+    poses = []
+    for k in range(n):
+        T = np.eye(4)
+        T[:3, :3] = rot_zyx(0.14 * k, 0.01 * k, 0.0)
+        T[:3, 3] = [1.2 * k, 0.3 * k**2, 0.05 * k]
+        poses.append(T)
+    world = np.random.default_rng(0).uniform(-20, 20, (50, 3))
+    frames = [transform_points(inv_se3(T), world) for T in poses]
+    motions = [inv_se3(poses[k + 1]) @ poses[k] for k in range(n - 1)]
+    return poses, frames, motions
+
+
+def test_neighbours_land_on_frame_t_under_a_turning_ego():
+    """Consensus compares frame t's clusters with t−1's and t+1's moved into t's
+    coordinates: a static world seen from a turning ego lands on itself."""
+    _, frames, motions = _turning_drive()
+    for t in range(len(frames)):
+        for j in (t - 1, t + 1):
+            m = neighbour_motion(motions, t, j)
+            if j < 0 or j >= len(frames):
+                assert m is None
+            else:
+                np.testing.assert_allclose(transform_points(m, frames[j]), frames[t], atol=1e-4)
+
+
+def test_poses_chained_from_ego_motions_are_the_true_ones():
+    poses, _, motions = _turning_drive()
+    chained = [chain_pose(None, [])]
+    for k in range(1, len(poses)):
+        chained.append(chain_pose(chained[-1], motions[:k]))
+    for T, got in zip(poses, chained, strict=True):
+        np.testing.assert_allclose(got, inv_se3(poses[0]) @ T, atol=1e-9)
 
 
 def test_one_frame_scene(sim_scene, tmp_path):

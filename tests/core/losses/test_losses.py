@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from semanticflow_core.geometry import rot_zyx
-from semanticflow_core.losses.common import reduce
 from semanticflow_core.losses.neighbourhoods import smc_graph, smc_neighbourhoods
 from semanticflow_core.losses.seflow import (
     chamfer_loss,
@@ -29,7 +28,17 @@ T = torch.tensor
 
 
 def _check_reduction(term):
-    assert torch.allclose(term.value, reduce(term), atol=1e-6)
+    """The documented reduction, recomputed in numpy from the per-point values (not by
+    ``losses.common``, which built ``value``)."""
+    pp, on = term.per_point.detach().numpy().astype(np.float64), term.counted.numpy()
+    if term.denominator is not None:
+        want = pp[on].sum() / term.denominator
+    else:
+        want = pp[on].mean() if on.any() else 0.0
+    if term.per_point1 is not None:
+        pp1, on1 = term.per_point1.detach().numpy().astype(np.float64), term.counted1.numpy()
+        want += pp1[on1].mean() if on1.any() else 0.0
+    assert term.value.item() == pytest.approx(want, rel=1e-5, abs=1e-6)
     return term
 
 
@@ -63,6 +72,28 @@ def test_static_flow_by_hand():
     residual = T([[3.0, 4.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 2.0]])
     term = _check_reduction(static_flow_loss(residual, T([True, False, True])))
     assert term.value.item() == pytest.approx((5.0 + 2.0) / 2)
+
+
+def test_static_term_measures_the_flow_beyond_the_ego_motion():
+    """With the ego turning and driving, the static term is ‖F − F_ego‖ over the points
+    outside ψ: 0 at F = F_ego, the mean ‖F_ego‖ at F = 0. The dynamic point never counts."""
+    from semanticflow_core.losses import LossConfig, LossInputs, loss_terms
+
+    pc0 = T([[10.0, 0, 0], [0, 5.0, 0], [-3.0, 4.0, 0], [1.0, 1.0, 1.0]])
+    c, s_ = math.cos(0.1), math.sin(0.1)  # ego motion: 0.1 rad about z, then 1 m along x
+    rot = T([[c, -s_, 0], [s_, c, 0], [0, 0, 1.0]])
+    ego = pc0 @ rot.T + T([1.0, 0, 0]) - pc0
+    dyn = T([False, False, False, True])
+    x = LossInputs(pc0, pc0 + ego, ego, dyn, torch.zeros(4, dtype=torch.bool),
+                   torch.zeros(4, dtype=torch.long))  # fmt: skip
+    only = LossConfig(chamfer=0, dynamic_chamfer=0, cluster=0, bf=0, rigid=0, smc=0, dom=0)
+    logits = torch.zeros(4, 2)
+    at_ego = loss_terms(x, ego.clone(), logits, only)["static"]
+    assert at_ego.value.item() == pytest.approx(0.0, abs=1e-6)
+    at_zero = _check_reduction(loss_terms(x, torch.zeros(4, 3), logits, only)["static"])
+    by_hand = np.linalg.norm(ego.numpy()[:3], axis=1).mean()
+    assert by_hand > 0.5 and at_zero.value.item() == pytest.approx(by_hand, rel=1e-5)
+    assert at_zero.counted.tolist() == [True, True, True, False]
 
 
 def test_cluster_flow_pulls_to_the_moved_neighbour():
@@ -182,6 +213,23 @@ def test_kabsch_by_label_is_kabsch_over_binary_masks():
     masks = (labels[None] == torch.arange(1, 4)[:, None]).double()
     for a, b in zip(kabsch_by_label(src, dst, labels, 3), kabsch(src, dst, masks), strict=True):
         torch.testing.assert_close(a, b)
+
+
+def test_kabsch_fixes_a_mirrored_target():
+    """dst = src mirrored in z. The best fit by any orthogonal matrix is the mirror
+    diag(1, 1, −1) (det −1); the best rotation flips the axis of least spread instead,
+    z, twice: the identity. Worked out from cov = diag(9, 4, −0.25): U = I, V = diag(1, 1,
+    −1), det(V Uᵀ) = −1, so R = V diag(1, 1, −1) Uᵀ = I."""
+    from semanticflow_core.losses.semantic import kabsch_by_label
+
+    corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+    src = torch.from_numpy(corners * [3.0, 2.0, 0.5])  # a box: cov diag(9, 4, 0.25)
+    dst = src * torch.tensor([1.0, 1.0, -1.0], dtype=src.dtype)
+    for R, t in (kabsch(src, dst, torch.ones(1, 8, dtype=src.dtype)),
+                 kabsch_by_label(src, dst, torch.ones(8, dtype=torch.long), 1)):  # fmt: skip
+        assert torch.linalg.det(R[0]).item() == pytest.approx(1.0, abs=1e-9)
+        torch.testing.assert_close(R[0], torch.eye(3, dtype=src.dtype), atol=1e-9, rtol=0)
+        torch.testing.assert_close(t[0], torch.zeros(3, dtype=src.dtype), atol=1e-9, rtol=0)
 
 
 def test_kabsch_fixes_reflections():
