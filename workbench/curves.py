@@ -39,6 +39,18 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def curves_png(runs: list[Path], out: Path, window: int = 50) -> None:
+    """:func:`curves_figure` written to ``out`` (atomically)."""
+    import matplotlib.pyplot as plt
+
+    fig = curves_figure(runs, window)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def curves_figure(runs: list[Path], window: int = 50):
+    """One column per run: the training loss terms (``window``-step trailing mean, log
+    scale) above, the validation EPEs, dynamic IoU and PQ below."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,6 +87,4 @@ def curves_png(runs: list[Path], out: Path, window: int = 50) -> None:
         ax.set_title(f"{run.name}: validation")
         ax.set_xlabel("step")
     fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    return fig

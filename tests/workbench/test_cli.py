@@ -10,6 +10,7 @@ import pytest
 from semanticflow_core import __version__
 from semanticflow_core.data import open_scene
 from tests.conftest import toy_frame, write_toy_scene
+from tests.pixels import count, rgb
 from workbench.cli import main
 
 
@@ -65,7 +66,11 @@ def test_simulate_then_plot(tmp_path, capsys):
     assert a.shape != b.shape or not np.array_equal(a, b)  # scenes differ
     png = tmp_path / "top.png"
     assert main(["plot", str(paths[0]), "--frame", "0", "--out", str(png)]) == 0
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    img = rgb(png)
+    # Measured: 401 pixels of car blue, 134 of the ego's magenta (marker and legend),
+    # 15,084 of ground grey, 2,227 of structure grey.
+    assert count(img, "#1f77b4") > 300 and count(img, "#ff00ff") > 100
+    assert count(img, "#d0d0d0") > 10000 and count(img, "#555555") > 1500
     import matplotlib.image
 
     h, w, _ = matplotlib.image.imread(png).shape
@@ -74,6 +79,8 @@ def test_simulate_then_plot(tmp_path, capsys):
     last = tmp_path / "last.png"
     assert main(["plot", str(paths[0]), "--frame", "1", "--out", str(last)]) == 0
     assert matplotlib.image.imread(last).shape[:2] == (990, 990)
+    # black is text, axes and the arrows: 7,466 pixels with arrows, 4,836 without
+    assert count(rgb(last), "#000000") < count(img, "#000000") - 1500
     assert main(["plot", str(paths[0]), "--frame", "2", "--out", str(last)]) == 2
 
 

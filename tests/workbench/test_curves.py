@@ -6,8 +6,10 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
-from workbench.curves import read_metrics, smooth
+from tests.pixels import count, rgb
+from workbench.curves import curves_figure, read_metrics, smooth
 
 
 def test_trailing_moving_average_by_hand():
@@ -39,7 +41,30 @@ def test_curves_png_from_a_run(tmp_path):
     cmd = [sys.executable, "-m", "workbench.cli", "curves", str(run), "--out", str(out)]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The total's curve, C0 blue, runs across the top panel; the bottom one has the
+    # validation EPEs (C0 is three_way) at one step: its marker only.
+    img = rgb(out)
+    top, bottom = img[: len(img) // 2], img[len(img) // 2 :]
+    assert count(top, "#1f77b4") > 300 and 10 < count(bottom, "#1f77b4") < 150
+
+
+def test_curves_plot_the_smoothed_terms_and_the_validation(tmp_path):
+    import matplotlib.pyplot as plt
+
+    fig = curves_figure([_run(tmp_path)], window=4)
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    assert set(lines) == {"total", "chamfer"}  # lr and step are not loss terms
+    s = np.arange(1, 21)
+    np.testing.assert_allclose(lines["total"].get_xdata(), s)
+    # window 4 by hand at step 4: (1 + 1/2 + 1/3 + 1/4) / 4
+    assert lines["total"].get_ydata()[3] == pytest.approx((1 + 1 / 2 + 1 / 3 + 1 / 4) / 4)
+    np.testing.assert_allclose(lines["chamfer"].get_ydata(), smooth(0.5 / s, 4))
+    val = {
+        ln.get_label(): (list(ln.get_xdata()), list(ln.get_ydata()))
+        for ln in fig.axes[1].get_lines()
+    }
+    assert val["three_way EPE (m)"] == ([10], [0.1]) and len(val) == 4
+    plt.close(fig)
 
 
 def test_curves_refuse_bad_runs(tmp_path):

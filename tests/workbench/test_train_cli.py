@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from semanticflow_core.data import open_scene
+from semanticflow_core.inspect.scene import load_setup
+from semanticflow_core.model.infer import predict_pair
 from tests.workbench.test_cli import _one_line_error, run
 
 CONFIG = {
@@ -38,12 +40,16 @@ def test_infer_writes_a_flow_and_label_for_every_point(trained):
     )
     assert res.returncode == 0, res.stderr
     scene = open_scene(trained / "scene.h5")
+    setup = load_setup(trained / "run" / "last.pt")
     with h5py.File(pred, "r") as f:
         assert sorted(int(k) for k in f) == scene.timestamps[:-1]
         for i, ts in enumerate(scene.timestamps[:-1]):
             g = f[str(ts)]
-            assert g["flow"].shape == (scene.num_points(i), 3)
-            assert g["label"].dtype == np.int32 and g["label"].shape == (scene.num_points(i),)
+            # each frame is that checkpoint's prediction of that pair, in point order
+            want = predict_pair(setup.model, scene.pair(i), setup.crop_m, setup.remove_ground)
+            np.testing.assert_allclose(g["flow"][:], want.flow, atol=1e-5)
+            np.testing.assert_array_equal(g["label"][:], want.label)
+            assert g["label"].dtype == np.int32
         assert f.attrs["preset"] == "tiny"
 
 

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 from semanticflow_core.data import open_scene
 from semanticflow_core.data.kitti import DEFAULT_DT_NS, convert_kitti
 from semanticflow_core.errors import InputError
-from semanticflow_core.geometry import transform_points
+from semanticflow_core.geometry import inv_se3, make_se3, rot_zyx, transform_points
 
 
 def test_converted_sequence_is_aligned_by_its_poses(kitti_seq, tmp_path):
@@ -105,3 +105,33 @@ def test_a_stretch_of_the_sequence_converts_alone(kitti_seq, tmp_path):
     with pytest.raises(InputError, match="reaches beyond the 30-frame scene"):
         convert_kitti(kitti_seq, tmp_path / "bad.h5", frames="20:40")
     assert not (tmp_path / "bad.h5").exists()
+
+
+def test_poses_are_conjugated_by_a_real_velodyne_to_camera_transform(tmp_path):
+    """KITTI's poses are of cam0, so the LiDAR's motion is Tr⁻¹ · P · Tr. A static world
+    seen by a LiDAR that moves as a non-trivial Tr says: the converted ego motion carries
+    sweep 0's points exactly onto sweep 1's (same points, same order)."""
+    seq = tmp_path / "k" / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    # Velodyne -> cam0: x_cam = -y_velo, y_cam = -z_velo, z_cam = x_velo, then a lever arm
+    Tr = make_se3(rot_zyx(0.0, 0.01, 0.02) @ np.array([[0, -1, 0], [0, 0, -1], [1, 0, 0.0]]),
+                  np.array([0.03, -0.08, -0.27]))  # fmt: skip
+    cam = [np.eye(4), make_se3(rot_zyx(0.0, 0.05, 0.0), np.array([0.1, 0.0, 0.95]))]
+    world = np.random.default_rng(0).uniform(-20, 20, (200, 3))  # in the LiDAR's frame 0
+    for i, P in enumerate(cam):
+        lidar = inv_se3(Tr) @ P @ Tr
+        pts = transform_points(inv_se3(lidar), world)
+        (seq / "velodyne" / f"{i:06d}.bin").write_bytes(
+            np.c_[pts, np.full(200, 0.5)].astype(np.float32).tobytes()
+        )
+    (seq / "calib.txt").write_text("Tr: " + " ".join(map(str, Tr[:3].ravel())) + "\n")
+    (tmp_path / "k" / "poses").mkdir()
+    rows = "".join(" ".join(map(str, P[:3].ravel())) + "\n" for P in cam)
+    (tmp_path / "k" / "poses" / "00.txt").write_text(rows)
+    assert convert_kitti(seq, tmp_path / "s.h5") == 2
+    with open_scene(tmp_path / "s.h5") as s:
+        pair = s.pair(0)
+        moved = pair.frame0.points + pair.ego_flow()
+        np.testing.assert_allclose(moved, pair.frame1.points, atol=1e-4)
+        # about 0.95 m forward: cam0's z is the Velodyne's x
+        assert inv_se3(pair.ego_motion)[0, 3] == pytest.approx(0.95, abs=0.02)
