@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint bench bench-learning sample-logs checkpoint checkpoint-sim checkpoint-varied checkpoint-mix table3 clean
+.PHONY: demo test lint known-bugs mutation bench bench-learning sample-logs checkpoint checkpoint-sim checkpoint-varied checkpoint-mix table3 clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -25,8 +25,21 @@ $(DEV_STAMP): $(STAMP)
 demo: $(STAMP)
 	$(BIN)/semanticflow demo sample_logs --out demo_out --checkpoint checkpoints/tiny.pt
 
+# Two workers, one BLAS/OpenMP thread each (torch's threads would fight over the two
+# cores); tests that share a fixed port are grouped onto one worker (docs/testing.md).
 test: $(DEV_STAMP)
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup
+
+# Plants six known bugs, one at a time, in a copy of the tree: each must fail its test.
+known-bugs: $(DEV_STAMP)
+	$(BIN)/python scripts/known_bugs.py
+
+# Mutation testing of losses/, eval/, coarse/ and data/ (docs/testing.md); hours, not CI.
+# Resumes where it stopped; `rm -rf mutants` starts over.
+mutation: $(DEV_STAMP)
+	$(BIN)/pip install -q -e '.[dev,mutation]'
+	SEMANTICFLOW_SHARED=$(abspath ../shared) OMP_NUM_THREADS=1 $(BIN)/mutmut run --max-children 2 || true
+	$(BIN)/python scripts/mutation_report.py --survivors mutants/survivors.md
 
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check .
@@ -167,4 +180,4 @@ table3: $(STAMP)
 	  --out runs/table3 --steps 400 --jobs 2
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache
+	rm -rf $(VENV) demo_out .pytest_cache mutants

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +13,18 @@ from semanticflow_core.data import Frame, SceneWriter, open_scene
 from semanticflow_core.sim import LidarConfig, SimConfig, simulate_scene
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+# ../shared beside the checkout; SEMANTICFLOW_SHARED points elsewhere (make mutation runs
+# the tests from a copy of the tree in mutants/)
+SHARED = Path(os.environ.get("SEMANTICFLOW_SHARED", REPO.parent / "shared"))
 AV2_LOG = SHARED / "data" / "av2" / "sensor" / "val" / "7fab2350-7eaf-3b7e-a39d-6937a4c1bede"
 
 #: A light simulator setting for tests: the default world, fewer firings per revolution.
 SMALL_SIM = SimConfig(frames=4, seed=11, lidar=LidarConfig(azimuth_steps=900))
 
+
+# `make test` runs on two workers (pytest-xdist, --dist loadgroup): the tests that take
+# `log --serve`'s fixed ports (rerun's gRPC 9876 and web 9090) share one worker.
+SERVE_PORTS = "rerun-serve-ports"
 
 KITTI_SEQ = SHARED / "data" / "kitti" / "odometry" / "sequences" / "00"
 

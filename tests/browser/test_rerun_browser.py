@@ -10,10 +10,14 @@ import sys
 import time
 
 import numpy as np
+import pytest
+
+from tests.conftest import SERVE_PORTS
 
 from .conftest import SAMPLE, screenshot_rgb
 
 
+@pytest.mark.xdist_group(SERVE_PORTS)
 def test_the_served_recording_draws_in_the_web_viewer(page):
     proc = subprocess.Popen(
         [sys.executable, "-m", "workbench.cli", "log", str(SAMPLE), "--frames", "3",

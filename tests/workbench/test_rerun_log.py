@@ -16,6 +16,7 @@ from semanticflow_core.data import open_scene
 from semanticflow_core.geometry import inv_se3, transform_points
 from semanticflow_core.inspect import inspect_scene, load_setup
 from semanticflow_core.model.infer import predict_pair
+from tests.conftest import SERVE_PORTS
 from tests.workbench.test_cli import _one_line_error, run
 from workbench import palette
 from workbench.cli import main
@@ -253,6 +254,7 @@ def test_without_ground_truth_logs_what_needs_none(tmp_path):
     assert "No ground truth" in str(rec.one(E.DOC, frame=1).components["TextDocument:text"])
 
 
+@pytest.mark.xdist_group(SERVE_PORTS)
 def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
     out = tmp_path / "x.rrd"
     _one_line_error(run("log", tmp_path / "missing.h5", "--save", out), "no such file")
@@ -278,6 +280,7 @@ def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.xdist_group(SERVE_PORTS)
 @pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
 def test_serve_keeps_the_web_viewer_up_until_interrupted(stop):
     import signal

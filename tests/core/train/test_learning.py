@@ -1,10 +1,7 @@
-"""Can the network learn at all? Driven on one simulated pair, the supervised flow loss
-brings its EPE to 3 cm, and the self-supervised losses bring its error on moving points
-well below ego motion's, within a fixed number of steps.
-
-The issue asked for the self-supervised error on moving points below half of ego
-motion's; measured, 300 steps reach 0.56 of it (0.284 m against 0.508 m) and 500 steps
-0.66, so the test holds the measured 0.65 and docs/model.md reports the gap."""
+"""Can the network learn at all? Driven on one simulated pair for 40 steps, the
+supervised flow loss brings its error on moving points to 0.28 of ego motion's, and the
+self-supervised losses to 0.25 (measured here; the thresholds sit a little above).
+Longer runs are the benchmarks' job (``make bench-learning``): CI trains a few steps."""
 
 import dataclasses
 import warnings
@@ -57,25 +54,30 @@ def _train_and_score(cfg, data, out):
     return epe[seen].mean(), epe[seen & dyn].mean(), ego[seen & dyn].mean()
 
 
+STEPS = 40
+
+
 def test_supervised_loss_fits_one_pair(one_pair, tmp_path):
     # The flow loss alone: the mask term's matched targets move with the prediction and
-    # slow a one-pair fit down (0.047 m with it, 0.026 m without, at 300 steps).
+    # slow a one-pair fit down. Measured at 40 steps: mean EPE 0.077 m, moving points
+    # 0.143 m against ego motion's 0.508 m (0.040 m and 0.074 m at 80 steps).
     cfg = dataclasses.replace(
         PRESETS["tiny_sup"],
-        steps=400,
+        steps=STEPS,
         batch_size=1,
         workers=0,
         checkpoint_every=10**6,
         supervised_mask_weight=0.0,
     )
     epe, fd, ego_fd = _train_and_score(cfg, one_pair, tmp_path / "sup")
-    assert epe <= 0.03, f"mean EPE {epe:.4f} m after 400 supervised steps"
-    assert fd <= 0.15 * ego_fd, f"moving points: {fd:.3f} m against ego motion's {ego_fd:.3f}"
+    assert epe <= 0.095, f"mean EPE {epe:.4f} m after {STEPS} supervised steps"
+    assert fd <= 0.35 * ego_fd, f"moving points: {fd:.3f} m against ego motion's {ego_fd:.3f}"
 
 
 def test_self_supervised_losses_cut_the_error_on_moving_points(one_pair, tmp_path):
+    # Measured at 40 steps: 0.129 m on moving points against ego motion's 0.508 m.
     cfg = dataclasses.replace(
-        PRESETS["tiny"], steps=300, batch_size=1, workers=0, checkpoint_every=10**6
+        PRESETS["tiny"], steps=STEPS, batch_size=1, workers=0, checkpoint_every=10**6
     )
     _, fd, ego_fd = _train_and_score(cfg, one_pair, tmp_path / "self")
-    assert fd < 0.65 * ego_fd, f"moving points: {fd:.3f} m against ego motion's {ego_fd:.3f}"
+    assert fd < 0.32 * ego_fd, f"moving points: {fd:.3f} m against ego motion's {ego_fd:.3f}"
