@@ -85,5 +85,11 @@ def nearest(query: Tensor, ref: Tensor, chunk: int = 2048) -> tuple[Tensor, Tens
             _, i = tree.query(query.detach().numpy(), workers=-1 if len(query) > 20000 else 1)
             idx = torch.from_numpy(i).long()
         else:
-            idx = torch.cat([torch.cdist(q, ref).argmin(dim=1) for q in torch.split(query, chunk)])
+            idx = nearest_index_cdist(query, ref, chunk)
     return (query - ref[idx]).square().sum(dim=1), idx
+
+
+def nearest_index_cdist(query: Tensor, ref: Tensor, chunk: int = 2048) -> Tensor:
+    """Index of each query point's nearest point of ``ref`` by chunked ``cdist``: the
+    search :func:`nearest` runs off the CPU (it runs on a CPU too, for the tests)."""
+    return torch.cat([torch.cdist(q, ref).argmin(dim=1) for q in torch.split(query, chunk)])

@@ -39,10 +39,11 @@ def smc_neighbourhoods(points: np.ndarray, k: int, radius: float, ball_k: int) -
     want = max(k, ball_k) + 1  # + 1: the point itself comes back first
     dist, idx = tree.query(points, k=min(want, n), workers=-1)
     dist, idx = dist.reshape(n, -1), idx.reshape(n, -1)
-    # Drop each row's own entry: first, unless a duplicate point tied with it.
+    # Drop each row's own entry: first, unless a duplicate point tied with it; then move
+    # it to the front (False sorts first: the key is "not own").
     odd = np.flatnonzero(idx[:, 0] != own[:, 0])
     if len(odd):
-        order = np.argsort(idx[odd] == own[odd], axis=1, kind="stable")
+        order = np.argsort(idx[odd] != own[odd], axis=1, kind="stable")
         idx[odd] = np.take_along_axis(idx[odd], order, 1)
         dist[odd] = np.take_along_axis(dist[odd], order, 1)
     idx, dist = idx[:, 1:], dist[:, 1:]
@@ -83,6 +84,11 @@ class SmcGraph:
         order of magnitude faster than torch's there), torch's sparse CSR elsewhere."""
         if x.device.type == "cpu":
             return _ScipyMatmul.apply(x, self)
+        return self.torch_matmul(x)
+
+    def torch_matmul(self, x: Tensor) -> Tensor:
+        """W @ x by torch's sparse CSR product on x's device (what :meth:`matmul` runs
+        off the CPU; it runs on a CPU too, for the tests)."""
         W = self.W
         W = torch.sparse_csr_tensor(
             torch.from_numpy(W.indptr).long(),
