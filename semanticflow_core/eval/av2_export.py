@@ -95,9 +95,9 @@ def export_av2(
                 feather.write_feather(table, buf)
                 z.writestr(f"{log_id}/{f0.timestamp_ns}.feather", buf.getvalue())
                 count += 1
+            if count == 0:  # inside: the empty archive is not kept
+                raise InputError(pred_path, "no prediction matches a frame of the scene")
     finally:
         if masks is not None:
             masks.close()
-    if count == 0:
-        raise InputError(pred_path, "no prediction matches a frame of the scene")
     return count

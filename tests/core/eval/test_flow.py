@@ -257,3 +257,24 @@ def test_shapes_are_checked():
         accuracy(np.zeros((3, 3)), np.zeros((4, 3)))
     with pytest.raises(InputError, match="mask"):
         three_way_epe(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), [0, 0], [True], 0.1)
+
+
+def test_every_argument_of_the_wrong_shape_is_refused_by_name():
+    from semanticflow_core.errors import InputError
+    from semanticflow_core.eval.flow import angle_error, dynamic_iou
+
+    good = np.zeros((4, 3))
+    with pytest.raises(InputError, match=r"angle_error: pred_flow.*\(4, 3\), got \(4, 2\)"):
+        angle_error(np.zeros((4, 2)), good)
+    with pytest.raises(InputError, match=r"angle_error: gt_flow.*got \(4,\)"):
+        angle_error(good, np.zeros(4))
+    with pytest.raises(InputError, match=r"dynamic_iou: ego_flow.*\(4, 3\), got \(5, 3\)"):
+        dynamic_iou(good, good, np.zeros((5, 3)), None, 0.1)
+
+
+def test_a_validity_mask_of_zeros_and_ones_is_a_boolean_mask():
+    from semanticflow_core.eval.flow import eval_mask
+
+    pts = np.array([[1.0, 0, 0], [2.0, 0, 0], [60.0, 0, 0]])
+    got = eval_mask(pts, None, np.array([1, 0, 1], np.uint8))
+    assert got.dtype == bool and got.tolist() == [True, False, False]

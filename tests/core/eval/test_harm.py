@@ -187,3 +187,16 @@ def test_config_and_shapes_are_checked():
         pair_harm(pts, flow, ego, ground, np.zeros(3))
     with pytest.raises(InputError, match="flow"):
         pair_harm(pts, flow[:5], ego, ground)
+
+
+def test_a_pair_with_no_point_in_the_box_has_shares_of_nan_and_named_fields():
+    from semanticflow_core.eval.harm import HarmConfig, pair_harm
+
+    pts = np.array([[500.0, 0, 1.0], [0, 600.0, 1.0]])  # both far outside the box
+    h = pair_harm(pts, np.zeros((2, 3)), np.zeros((2, 3)), None, psi=np.zeros(2, bool))
+    assert h.points == 0 and np.isnan(h.share_above(0.1))
+    d = h.to_dict()
+    assert set(d) == {"pairs", "points", "median_m", "high_m", "above", "psi_pairs", "static",
+                      "range_bands", "height_bands", "instances", "ground_z_m"}  # fmt: skip
+    assert d["above"]["0.1"] == {"points": 0, "share": None}
+    assert len(d["range_bands"]) == len(HarmConfig().range_edges_m) + 1

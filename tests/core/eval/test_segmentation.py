@@ -164,3 +164,13 @@ def test_miou_perfect_and_large():
     n = 1_000_000
     gt = (np.arange(n) // 1000) % 50  # 49 objects and background, no N x N matrix
     assert np.isclose(mean_iou((gt * 7 + 3) % 353 * (gt > 0), gt), 1.0)
+
+
+def test_one_object_and_no_points_by_hand():
+    from semanticflow_core.eval.segmentation import iou_matrix, mean_iou
+
+    gt = np.array([1] * 60 + [0] * 40)
+    pred = np.array([2] * 30 + [0] * 70)
+    assert mean_iou(pred, gt) == pytest.approx(0.5)  # one object, half of it found
+    p, g, sizes, iou = iou_matrix(np.zeros(0, np.int32), np.zeros(0, np.int64))
+    assert p.dtype == np.int32 and g.dtype == np.int64 and iou.shape == (0, 0)
