@@ -1,0 +1,202 @@
+"""Known answers for the label sidecar: write_labels then LabelsFile.frame gives back every
+field exactly, invalid rows hold the documented fills, and a bad file is named in its error.
+
+Each test builds its own tiny scene and labels by hand (no label_scene), so it is fast and
+every value it checks is one it chose."""
+
+import hashlib
+
+import h5py
+import numpy as np
+import pytest
+
+from semanticflow_core import __version__
+from semanticflow_core.coarse.config import CoarseConfig
+from semanticflow_core.coarse.labels_file import (
+    KIND,
+    open_labels,
+    scene_fingerprint,
+    write_labels,
+)
+from semanticflow_core.coarse.pipeline import FrameLabels
+from semanticflow_core.data import open_scene
+from semanticflow_core.errors import InputError
+from tests.conftest import write_toy_scene
+
+N = 10  # points per toy frame
+STAMPS = [0, 100_000_000, 200_000_000]  # write_toy_scene's timestamps
+
+
+def _labels(n: int = N) -> list[FrameLabels]:
+    """Three frames of hand-made labels, every field distinct from its default."""
+    out = []
+    for k, ts in enumerate(STAMPS):
+        last = k == len(STAMPS) - 1
+        em = np.eye(4)
+        em[:3, 3] = [0.5 + k, -0.25, 0.125]
+        out.append(
+            FrameLabels(
+                timestamp_ns=ts,
+                ground=(np.arange(n) % 3 == k % 3),
+                dufo=(np.arange(n) % 2 == k % 2).astype(np.uint8),
+                cluster_raw=(np.arange(n) % 4 + k).astype(np.int32),
+                cluster=(np.arange(n) % 5).astype(np.int32),
+                ego_motion=None if last else em,
+                ego_source="" if last else ("icp", "previous")[k],
+                icp_fitness=float("nan") if last else 0.75 - 0.25 * k,
+                icp_rmse=float("nan") if last else 0.0125 * (k + 1),
+                seconds={"ground": 1.0 + k, "icp": 2.0 * k},
+            )
+        )
+    return out
+
+
+@pytest.fixture
+def toy(tmp_path):
+    return open_scene(write_toy_scene(tmp_path / "toy.h5", frames=3, n=N))
+
+
+def test_every_field_and_attribute_round_trips(toy, tmp_path):
+    path = tmp_path / "toy.labels.h5"
+    labs = _labels()
+    means = write_labels(path, toy, labs, CoarseConfig())
+    # (1 + 2 + 3) / 3 and (0 + 2 + 4) / 3
+    assert means == {"ground": 2.0, "icp": 2.0}
+    f = open_labels(path, toy)
+    assert f.timestamps == STAMPS
+    assert f.attrs["version"] == __version__
+    assert f.attrs["kind"] == KIND == "semanticflow-coarse-labels"
+    assert f.attrs["scene"] == "toy.h5"
+    assert f.attrs["config_digest"] == CoarseConfig().digest()
+    assert f.attrs["scene_fingerprint"] == scene_fingerprint(toy)
+    for i, want in enumerate(labs):
+        got = f.frame(i, expected_points=N)
+        assert got.timestamp_ns == STAMPS[i]
+        for key, dtype in (
+            ("ground", np.bool_),
+            ("dufo", np.uint8),
+            ("cluster", np.int32),
+            ("cluster_raw", np.int32),
+        ):
+            a = getattr(got, key)
+            assert a.dtype == dtype, key
+            np.testing.assert_array_equal(a, getattr(want, key), err_msg=key)
+        assert got.ego_source == want.ego_source
+        if want.ego_motion is None:
+            assert got.ego_motion is None
+            assert np.isnan(got.icp_fitness) and np.isnan(got.icp_rmse)
+        else:
+            np.testing.assert_array_equal(got.ego_motion, want.ego_motion)
+            assert got.icp_fitness == want.icp_fitness
+            assert got.icp_rmse == want.icp_rmse
+    # the hand-made values, not only "what was written"
+    assert f.frame(1).icp_fitness == 0.5 and f.frame(1).icp_rmse == 0.025
+    assert f.frame(0).ground.tolist()[:4] == [True, False, False, True]
+
+
+def test_scene_fingerprint_is_the_first_16_hex_of_sha256_of_stamps_and_counts(toy):
+    text = "".join(f"{ts}:{N};" for ts in STAMPS)
+    assert scene_fingerprint(toy) == hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def test_invalid_rows_hold_zero_and_are_dropped_again_on_reading(tmp_path):
+    path = write_toy_scene(tmp_path / "dirty.h5", frames=3, n=N)
+    bad = {0: [2, 7], 2: [0]}  # frame -> rows made NaN
+    with h5py.File(path, "r+") as h:
+        for i, rows in bad.items():
+            pts = h[str(STAMPS[i])]["lidar"][()]
+            pts[rows] = np.nan
+            h[str(STAMPS[i])]["lidar"][...] = pts
+    with pytest.warns(UserWarning, match="dropped 3 invalid points"):
+        scene = open_scene(path, drop_invalid=True)
+    kept = [N - len(bad.get(i, [])) for i in range(3)]
+    labs = _labels()
+    labs = [
+        FrameLabels(
+            timestamp_ns=lab.timestamp_ns,
+            ground=np.ones(kept[i], bool),
+            dufo=np.ones(kept[i], np.uint8),
+            cluster_raw=np.full(kept[i], 7, np.int32),
+            cluster=np.arange(1, kept[i] + 1, dtype=np.int32),
+            ego_motion=lab.ego_motion,
+            ego_source=lab.ego_source,
+            icp_fitness=lab.icp_fitness,
+            icp_rmse=lab.icp_rmse,
+        )
+        for i, lab in enumerate(labs)
+    ]
+    out = tmp_path / "dirty.labels.h5"
+    write_labels(out, scene, labs, CoarseConfig())
+    with h5py.File(out, "r") as h:
+        g = h[str(STAMPS[0])]
+        assert g["point_valid"][()].tolist() == [i not in (2, 7) for i in range(N)]
+        # the module's docstring: invalid rows hold ψ 0 and cluster 0 (ground False)
+        assert g["cluster"][()].tolist() == [1, 2, 0, 3, 4, 5, 6, 0, 7, 8]
+        assert g["cluster_raw"][()].tolist() == [7, 7, 0, 7, 7, 7, 7, 0, 7, 7]
+        assert g["dufo"][()].tolist() == [1, 1, 0, 1, 1, 1, 1, 0, 1, 1]
+        assert g["ground"][()].tolist() == [i not in (2, 7) for i in range(N)]
+        assert "point_valid" not in h[str(STAMPS[1])]  # a clean frame stays as it was
+    f = open_labels(out, scene)
+    for i in range(3):
+        got = f.frame(i, expected_points=kept[i])
+        assert got.cluster.tolist() == list(range(1, kept[i] + 1))
+        assert got.dufo.tolist() == [1] * kept[i]
+        assert got.ground.all() and len(got.ground) == kept[i]
+        assert got.cluster_raw.tolist() == [7] * kept[i]
+
+
+def _hand_file(path, **datasets):
+    with h5py.File(path, "w") as h:
+        h.attrs["kind"] = KIND
+        g = h.create_group("5")
+        for k, v in datasets.items():
+            g.create_dataset(k, data=v)
+    return open_labels(path)
+
+
+def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
+    f = _hand_file(
+        tmp_path / "min.labels.h5",
+        dufo=np.array([1, 0, 1], np.uint8),
+        cluster=np.array([2, 0, 1], np.int32),
+    )
+    lab = f.frame(0, expected_points=3)
+    assert lab.ground.tolist() == [False, False, False]
+    assert lab.cluster_raw.tolist() == [2, 0, 1]  # defaults to the clusters
+    assert lab.ego_motion is None and lab.ego_source == ""
+    assert np.isnan(lab.icp_fitness) and np.isnan(lab.icp_rmse)
+
+
+def test_a_stored_fitness_and_rmse_are_read(tmp_path):
+    f = _hand_file(
+        tmp_path / "fit.labels.h5",
+        dufo=np.zeros(2, np.uint8),
+        cluster=np.zeros(2, np.int32),
+        icp_fitness=np.float64(0.625),
+        icp_rmse=np.float64(0.03125),
+        ego_source=np.bytes_("pose"),
+    )
+    lab = f.frame(0)
+    assert (lab.icp_fitness, lab.icp_rmse, lab.ego_source) == (0.625, 0.03125, "pose")
+
+
+@pytest.mark.parametrize(
+    "key, msg",
+    [
+        ("cluster", "'cluster' has 2 rows but there are 3 points"),
+        ("cluster_raw", "'cluster_raw' has 2 rows but there are 3 points"),
+        ("point_valid", "'point_valid' has 2 rows but there are 3 points"),
+    ],
+)
+def test_a_wrong_length_dataset_is_named_with_its_file_and_frame(tmp_path, key, msg):
+    data = {
+        "dufo": np.zeros(3, np.uint8),
+        "cluster": np.zeros(3, np.int32),
+        key: np.zeros(2, bool if key == "point_valid" else np.int32),
+    }
+    path = tmp_path / "bad.labels.h5"
+    f = _hand_file(path, **data)
+    with pytest.raises(InputError) as e:
+        f.frame(0)
+    assert e.value.problem == msg
+    assert e.value.source == f"{path} [frame 0, t=5]"
