@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint known-bugs mutation bench bench-learning sample-logs checkpoint checkpoint-sim checkpoint-varied checkpoint-mix table3 clean
+.PHONY: demo test lint known-bugs mutation mutation-sample bench bench-learning sample-logs checkpoint checkpoint-sim checkpoint-varied checkpoint-mix table3 clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -40,6 +40,12 @@ mutation: $(DEV_STAMP)
 	$(BIN)/pip install -q -e '.[dev,mutation]'
 	SEMANTICFLOW_SHARED=$(abspath ../shared) OMP_NUM_THREADS=1 $(BIN)/mutmut run --max-children 2 || true
 	$(BIN)/python scripts/mutation_report.py --survivors mutants/survivors.md
+
+# The same on a seeded sample of 150 mutants per package (an estimate, ±5 points; ~1 h).
+mutation-sample: $(DEV_STAMP)
+	$(BIN)/pip install -q -e '.[dev,mutation]'
+	SEMANTICFLOW_SHARED=$(abspath ../shared) $(BIN)/python scripts/mutation_sample.py --per-package 150
+	$(BIN)/python scripts/mutation_report.py --sample --survivors mutants/survivors.md
 
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check .

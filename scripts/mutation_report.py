@@ -3,7 +3,8 @@
 Reads mutmut's own results (``mutants/**/*.py.meta``: the exit code of the tests on
 each mutant) and prints one row per core package. A mutant counts as killed when the
 tests failed on it or timed out; "no tests" (no test reaches the mutated function) and
-"suspicious" count against the score, as survivors do. ``--survivors FILE`` writes
+"suspicious" count against the score, as survivors do; mutants not yet checked (a
+sampled run, make mutation-sample) are left out of it. ``--survivors FILE`` writes
 every survivor's diff (``mutmut show``) to FILE, grouped by module.
 """
 
@@ -38,8 +39,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mutants", type=Path, default=ROOT / "mutants")
     ap.add_argument("--survivors", type=Path, help="write every survivor's diff here")
+    ap.add_argument("--sample", action="store_true",
+                    help="score only the last sample (mutants/sample.txt)")  # fmt: skip
     args = ap.parse_args(argv)
     res = results(args.mutants)
+    generated = Counter()
+    for module, by_name in res.items():
+        generated[module.split("/")[1] if module.count("/") >= 2 else module] += len(by_name)
+    if args.sample:
+        keep = set((args.mutants / "sample.txt").read_text().split())
+        res = {m: {k: v for k, v in by.items() if k in keep} for m, by in res.items()}
     if not res:
         print(f"mutation_report: no mutmut results under {args.mutants} (run make mutation)")
         return 2
@@ -49,20 +58,22 @@ def main(argv: list[str] | None = None) -> int:
         pkg = module.split("/")[1] if module.count("/") >= 2 else module
         for name, status in by_name.items():
             per[pkg][status] += 1
-            if status not in ("killed", "timeout", "skipped"):
+            if status not in ("killed", "timeout", "skipped", "not checked"):
                 survivors[module].append(name)
-    cols = ("killed", "timeout", "survived", "no tests", "suspicious", "not checked")
-    print(f"{'package':<8} " + " ".join(f"{c:>11}" for c in cols) + "  killed %  target")
+    cols = ("killed", "timeout", "survived", "no tests", "suspicious")
+    print(f"{'package':<8} " + " ".join(f"{c:>10}" for c in cols)
+          + "     tested  generated  killed %  target")  # fmt: skip
     short = False
     for pkg in PACKAGES:
         c = per.get(pkg, Counter())
-        scored = sum(c[k] for k in cols[:5])
-        share = (c["killed"] + c["timeout"]) / scored if scored else float("nan")
-        miss = not scored or share < TARGET[pkg] or c["not checked"] > 0
+        tested = sum(c[k] for k in cols)
+        share = (c["killed"] + c["timeout"]) / tested if tested else float("nan")
+        miss = not tested or share < TARGET[pkg]
         short |= miss
-        counts = " ".join(f"{c[k]:>11}" for k in cols)
-        flag = "  (short)" if miss else ""
-        print(f"{pkg:<8} {counts}  {100 * share:7.1f}  {100 * TARGET[pkg]:5.0f}{flag}")
+        counts = " ".join(f"{c[k]:>10}" for k in cols)
+        flag = ("  (short)" if miss else "") + ("  (sample)" if tested < generated[pkg] else "")
+        print(f"{pkg:<8} {counts} {tested:>10} {generated[pkg]:>10}"
+              f"  {100 * share:8.1f}  {100 * TARGET[pkg]:5.0f}{flag}")  # fmt: skip
     if args.survivors:
         parts = []
         for module in sorted(survivors):

@@ -192,3 +192,33 @@ def test_every_point_moving(sim_scene, tmp_path):
     assert first.dufo[ng].mean() > 0.6 and second.dufo[ng].mean() > 0.6
     assert first.ego_source in {"icp", "pose"}
     np.testing.assert_allclose(first.ego_motion[:3, 3], 0.0, atol=1.0)
+
+
+def test_the_trace_names_the_ego_and_ground_stages_entries(sim_scene, tmp_path):
+    """What the Rerun logger reads under coarse/ego and coarse/ground, by name (its own
+    labelling of two frames: mutmut credits a module fixture's work to one test only)."""
+    scene = _strip(sim_scene, tmp_path / "two.h5", frames=2)
+    trace = Trace()
+    first = next(iter(label_scene(scene, CoarseConfig(), trace=trace)))
+    ts = scene.timestamps[0]
+    ego = trace.stage("coarse/ego", ts)
+    assert {"source_points", "target_points", "residual", "distance", "transform", "fitness",
+            "rmse", "source"} <= set(ego)  # fmt: skip
+    assert ego["target_points"].shape[1] == 3 and len(ego["residual"]) == len(ego["distance"])
+    assert float(ego["fitness"]) == pytest.approx(first.icp_fitness) and first.icp_fitness > 0.5
+    ground = trace.stage("coarse/ground", ts)
+    assert str(ground["method"]) == "scene"  # the simulator stores its ground mask
+    assert np.array_equal(ground["mask"], first.ground)
+
+
+def test_hdbscan_and_an_empty_frame():
+    from semanticflow_core.coarse.cluster import cluster_points
+    from semanticflow_core.coarse.config import ClusterConfig, GroundConfig
+    from semanticflow_core.coarse.ground import grid_ground
+
+    rng = np.random.default_rng(0)
+    blobs = np.concatenate([rng.normal(0, 0.2, (40, 3)), rng.normal([10, 0, 0], 0.2, (40, 3))])
+    ids = cluster_points(blobs, ClusterConfig(method="hdbscan"))
+    assert len(set(ids[:40])) == 1 and len(set(ids[40:])) == 1 and ids[0] != ids[40] > 0
+    g = grid_ground(np.zeros((0, 3)), GroundConfig())
+    assert g.shape == (0,) and g.dtype == bool

@@ -135,3 +135,14 @@ def test_poses_are_conjugated_by_a_real_velodyne_to_camera_transform(tmp_path):
         np.testing.assert_allclose(moved, pair.frame1.points, atol=1e-4)
         # about 0.95 m forward: cam0's z is the Velodyne's x
         assert inv_se3(pair.ego_motion)[0, 3] == pytest.approx(0.95, abs=0.02)
+
+
+def test_times_with_nan_are_refused_and_progress_counts_sweeps(tmp_path):
+    seq = _synthetic_sequence(tmp_path / "k")
+    seen = []
+    assert convert_kitti(seq, tmp_path / "ok.h5", progress=lambda d, n: seen.append((d, n))) == 2
+    assert seen == [(1, 2), (2, 2)]
+    (seq / "times.txt").write_text("0.0\nnan\n")
+    with pytest.raises(InputError, match="times.txt"):
+        convert_kitti(seq, tmp_path / "a.h5")
+    assert not (tmp_path / "a.h5").exists()

@@ -59,3 +59,27 @@ def test_arrays_of_more_than_16_rows_are_compressed(tmp_path):
         assert f["0"]["lidar"].compression == "gzip" and f["0"]["lidar"].shuffle
         assert f["1"]["lidar"].compression is None
         assert g["0"]["lidar"].compression is None
+
+
+def test_a_scene_pickles_for_worker_processes(tmp_path):
+    import pickle
+
+    s = open_scene(_scene(tmp_path / "s.h5", [[], [], []]))
+    f = s.frame(1)
+    again = pickle.loads(pickle.dumps(s))
+    assert np.array_equal(again.frame(1).points, f.points) and len(again) == 3
+
+
+def test_frame_messages_and_masks_without_labels():
+    from semanticflow_core.data.frame import Frame
+    from semanticflow_core.data.scene_range import parse_frames
+    from semanticflow_core.errors import InputError
+
+    f = Frame(np.array([[0.0, 0, 0], [np.nan, 0, 0]], np.float32), 0)
+    with pytest.raises(InputError) as e:
+        f.validate("src")
+    assert str(e.value).endswith("1 points have NaN or Inf coordinates")
+    m = Frame(np.zeros((3, 3), np.float32), 0).valid_flow_mask()
+    assert m.dtype == bool and not m.any()
+    with pytest.raises(InputError, match=r"^--frames: 'x' is not a frame range"):
+        parse_frames("x", 5)

@@ -127,3 +127,16 @@ def test_score_scene_pools_every_pair_and_a_pair_needs_no_categories(sim_scene):
     bare = dataclasses.replace(pair, frame0=dataclasses.replace(pair.frame0, category=None))
     got, want = score_pair(bare, ego_only(pair)), score_pair(pair, ego_only(pair))
     assert got["bs"] < 1e-5 and np.isnan(got["fd"]) and not np.isnan(want["fd"])  # all background
+
+
+def test_neither_flow_labels_nor_poses_says_so(sim_scene, tmp_path):
+    scene = open_scene(sim_scene)
+    path = tmp_path / "bare.h5"
+    with SceneWriter(path) as w:
+        for i in range(len(scene)):
+            f = scene.frame(i)
+            w.add(dataclasses.replace(f, pose=None, flow=None, flow_valid=None, category=None,
+                                      instance_id=None))  # fmt: skip
+    pred = _write(tmp_path / "p.h5", scene, lambda i, p: p.frame0.flow)
+    with pytest.raises(InputError, match="neither flow ground truth nor poses"):
+        evaluate(pred, open_scene(path), harm=HarmConfig())

@@ -128,6 +128,9 @@ def test_psi_dynamic_points_and_instances_on_static_points():
     big, small = h.instances
     assert big.static_share == 1.0 and big.mean_deviation_m == pytest.approx(0.3)
     assert small.static_share == 0.75 and small.mean_deviation_m == pytest.approx(0.15)
+    listed = h.to_dict()["instances"]  # what `eval --json` writes
+    assert listed[0] == {"instance": 3, "points": 6, "static_share": 1.0,
+                         "mean_deviation_m": pytest.approx(0.3)}  # fmt: skip
     assert sum(b.points for b in h.height_bands) == 11
     assert [b.points for b in h.height_bands] == [0, 11, 0, 0]  # 1 m above z = -0.3
     # A stricter share lists only instance 3.
@@ -200,3 +203,11 @@ def test_a_pair_with_no_point_in_the_box_has_shares_of_nan_and_named_fields():
                       "range_bands", "height_bands", "instances", "ground_z_m"}  # fmt: skip
     assert d["above"]["0.1"] == {"points": 0, "share": None}
     assert len(d["range_bands"]) == len(HarmConfig().range_edges_m) + 1
+
+
+def test_pooling_nothing_gives_an_empty_float32_record():
+    from semanticflow_core.eval.harm import pool_harm
+
+    p = pool_harm([])
+    assert p.pairs == 0 and p.points == 0 and p.deviation_m.dtype == np.float32
+    assert math.isnan(p.median_m)

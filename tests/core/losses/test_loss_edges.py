@@ -86,7 +86,8 @@ def test_dynamic_chamfer_needs_min_points_on_both_sides():
     few = dyn.clone()
     few[7] = False
     for d0, d1 in ((few, dyn), (dyn, few)):
-        assert not dynamic_chamfer_loss(moved, pc, d0, d1, min_points=8).counted.any()
+        none = dynamic_chamfer_loss(moved, pc, d0, d1, min_points=8)
+        assert not none.counted.any() and not none.counted1.any() and none.value.item() == 0
 
 
 def test_cluster_targets_go_on_past_a_cluster_without_a_dynamic_neighbour():
@@ -129,6 +130,9 @@ def test_loss_terms_pass_their_truncation_and_focal_settings_on():
     want = chamfer_loss(x.pc0 + flow, x.pc1, 0.5)
     assert got["chamfer"].value.item() == pytest.approx(want.value.item())
     assert got["chamfer"].value.item() != pytest.approx(chamfer_loss(x.pc0, x.pc1).value.item())
+    dyn = dynamic_chamfer_loss(x.pc0 + flow, x.pc1, x.dyn0, x.dyn1, 0.5)
+    assert got["dynamic_chamfer"].value.item() == pytest.approx(dyn.value.item())
+    assert got["dynamic_chamfer"].counted.sum() < x.dyn0.sum()  # 1.2 m apart: beyond 0.5 m
     bf = balanced_focal_loss(logits, x.foreground, 2.5, 1.0, cfg.focal_beta)
     assert got["bf"].value.item() == pytest.approx(bf.value.item())
 
@@ -151,3 +155,16 @@ def test_trace_total_and_weights():
     empty = total({}, cfg)
     assert empty.shape == () and empty.item() == 0.0
     assert with_weights(cfg, static=0.5, dom=0.3) == dataclasses.replace(cfg, static=0.5, dom=0.3)
+
+
+def test_a_fit_whose_weights_sum_to_one_is_a_fit():
+    """Kabsch weights need not be counts: weights summing to 1 fit the same motion."""
+    from semanticflow_core.geometry import rot_zyx
+    from semanticflow_core.losses.semantic import kabsch
+
+    src = torch.from_numpy(np.random.default_rng(3).normal(size=(20, 3)))
+    R_true = torch.from_numpy(rot_zyx(0.3, 0.0, 0.1))
+    dst = src @ R_true.T + torch.tensor([1.0, 2.0, 0.0], dtype=src.dtype)
+    R, t = kabsch(src, dst, torch.full((1, 20), 1 / 20, dtype=src.dtype))
+    torch.testing.assert_close(R[0], R_true)
+    torch.testing.assert_close(t[0], torch.tensor([1.0, 2.0, 0.0], dtype=src.dtype))

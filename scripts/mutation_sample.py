@@ -1,0 +1,73 @@
+"""Run mutmut on a seeded random sample of each package's mutants (make mutation-sample).
+
+The full run (``make mutation``) tests every one of the ~8,700 mutants of ``losses``,
+``eval``, ``coarse`` and ``data``: hours on two cores. A uniform sample of N per
+package estimates each package's kill rate to within about ±1/√N (95 %: ±2·√(p(1−p)/N))
+in a fraction of that time. The sample is drawn from the mutants mutmut generated (its
+``mutants/**/*.py.meta``), so run ``mutmut run`` once first (``make mutation`` starts
+it; it may be stopped as soon as it prints "Running mutation testing").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("losses", "eval", "coarse", "data")
+
+
+KILLED = {1, 3, 24, -24, 36, 152, 255}  # mutmut's exit codes for killed and timeout
+
+
+def names_by_package(mutants: Path) -> tuple[dict[str, list[str]], dict[str, int | None]]:
+    """Each package's mutant names, and every mutant's last exit code (None: not run)."""
+    out: dict[str, list[str]] = {p: [] for p in PACKAGES}
+    codes: dict[str, int | None] = {}
+    for meta in sorted(mutants.rglob("*.py.meta")):
+        pkg = meta.relative_to(mutants).parts[1]
+        if pkg in out:
+            by_name = json.loads(meta.read_text()).get("exit_code_by_key", {})
+            out[pkg] += sorted(by_name)
+            codes.update(by_name)
+    return out, codes
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--per-package", type=int, default=150, help="mutants drawn per package")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--packages", nargs="+", default=list(PACKAGES), choices=PACKAGES)
+    ap.add_argument("--list", type=Path, help="write the drawn names here instead of running")
+    ap.add_argument("--unkilled", action="store_true",
+                    help="run only the drawn mutants not killed yet")  # fmt: skip
+    args = ap.parse_args(argv)
+    names, codes = names_by_package(ROOT / "mutants")
+    if not any(names.values()):
+        print("mutation_sample: no mutants generated yet (run mutmut run once: make mutation)")
+        return 2
+    rng = random.Random(args.seed)
+    drawn = []
+    for pkg in args.packages:
+        pool = names[pkg]
+        got = rng.sample(pool, min(args.per_package, len(pool)))
+        if args.unkilled:
+            got = [n for n in got if codes.get(n) not in KILLED]
+        drawn += got
+        print(f"{pkg}: {len(got)} of {len(pool)} mutants to run")
+    if args.list:
+        args.list.write_text("\n".join(drawn) + "\n")
+        return 0
+    if not args.unkilled:  # what mutation_report.py --sample scores
+        (ROOT / "mutants" / "sample.txt").write_text("\n".join(drawn) + "\n")
+    cmd = [str(Path(sys.executable).with_name("mutmut")), "run", "--max-children", "2", *drawn]
+    return subprocess.run(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}).returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
