@@ -1,11 +1,10 @@
 """Run mutmut on a seeded random sample of each package's mutants (make mutation-sample).
 
-The full run (``make mutation``) tests every one of the ~8,700 mutants of ``losses``,
+The full run (``make mutation``) tests every one of the ~8,100 mutants of ``losses``,
 ``eval``, ``coarse`` and ``data``: hours on two cores. A uniform sample of N per
 package estimates each package's kill rate to within about ±1/√N (95 %: ±2·√(p(1−p)/N))
 in a fraction of that time. The sample is drawn from the mutants mutmut generated (its
-``mutants/**/*.py.meta``), so run ``mutmut run`` once first (``make mutation`` starts
-it; it may be stopped as soon as it prints "Running mutation testing").
+``mutants/**/*.py.meta``); when there are none yet, it has mutmut generate them first.
 """
 
 from __future__ import annotations
@@ -38,6 +37,10 @@ def names_by_package(mutants: Path) -> tuple[dict[str, list[str]], dict[str, int
     return out, codes
 
 
+def _mutmut() -> str:
+    return str(Path(sys.executable).with_name("mutmut"))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--per-package", type=int, default=150, help="mutants drawn per package")
@@ -49,7 +52,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     names, codes = names_by_package(ROOT / "mutants")
     if not any(names.values()):
-        print("mutation_sample: no mutants generated yet (run mutmut run once: make mutation)")
+        # mutmut has no generate-only command: a run filtered to a name that matches
+        # nothing generates the mutants and collects the test stats, then stops
+        print("mutation_sample: generating the mutants first (a few minutes)")
+        subprocess.run([_mutmut(), "run", "__no_such_mutant__"], cwd=ROOT,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True)  # fmt: skip
+        names, codes = names_by_package(ROOT / "mutants")
+    if not any(names.values()):
+        print("mutation_sample: mutmut generated no mutants (run mutmut run to see why)")
         return 2
     rng = random.Random(args.seed)
     drawn = []
@@ -65,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not args.unkilled:  # what mutation_report.py --sample scores
         (ROOT / "mutants" / "sample.txt").write_text("\n".join(drawn) + "\n")
-    cmd = [str(Path(sys.executable).with_name("mutmut")), "run", "--max-children", "2", *drawn]
+    cmd = [_mutmut(), "run", "--max-children", "2", *drawn]
     return subprocess.run(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}).returncode
 
 
