@@ -100,6 +100,10 @@ def convert_kitti(
     ``frames`` (``A:B``, slice semantics over the sorted sweeps) converts a stretch only,
     e.g. a training part and a held-out part of one sequence."""
     seq = Path(seq_dir)
+    if not seq.exists():
+        raise InputError(seq, "no such folder")
+    if not seq.is_dir():
+        raise InputError(seq, "not a folder (give the sequence folder, with velodyne/)")
     bins = sorted((seq / "velodyne").glob("*.bin"))
     if not bins:
         raise InputError(seq, "no velodyne/*.bin sweeps (not a KITTI odometry sequence)")

@@ -1,4 +1,4 @@
-"""Scenes in and out: ``simulate``, ``convert av2|kitti``, ``info`` and ``plot``."""
+"""Scenes in and out: ``simulate``, ``convert av2|kitti|points``, ``info`` and ``plot``."""
 
 from __future__ import annotations
 
@@ -80,6 +80,7 @@ def register(sub) -> None:
         "the rest for validation)",
     )
     kitti.set_defaults(func=convert_kitti, outputs=("out",))
+    _register_points(csub)
 
     i = sub.add_parser("info", help="print a scene's summary and ground-truth statistics")
     i.add_argument("scene", type=Path)
@@ -218,6 +219,128 @@ def convert_kitti(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     print(f"wrote {args.out} ({n} frames)")
+    return 0
+
+
+def _register_points(csub) -> None:
+    from semanticflow_core.data.points import PointsConfig
+    from semanticflow_core.data.poses import POSE_FORMATS, TIMESTAMP_UNITS
+
+    def h(name: str) -> str:  # without the defaults that say nothing
+        text = field_help(PointsConfig, name)
+        for empty in (" (default ())", " (default None)", " (default False)"):
+            text = text.removesuffix(empty)
+        return text
+
+    p = csub.add_parser(
+        "points", help="a folder of your own sweeps (.pcd, .ply, .npy, .npz, .bin) and poses"
+    )
+    p.add_argument("folder", type=Path, help="the folder of sweep files, one kind, name order")
+    p.add_argument("out", type=Path, help="output scene file (.h5)")
+    p.add_argument("--columns", metavar="x,y,z,...", help=h("columns"))
+    p.add_argument("--bin-columns", type=int, default=4, metavar="N", help=h("bin_columns"))
+    p.add_argument(
+        "--poses",
+        type=Path,
+        help="one pose per sweep, in the frame --frame names (world<-sensor or world<-ego); "
+        "without it the scene has no poses and ego motion is estimated",
+    )
+    p.add_argument("--pose-format", choices=POSE_FORMATS, default="auto", help=h("pose_format"))
+    p.add_argument(
+        "--timestamps",
+        type=Path,
+        help="one time per line, per sweep (default: the TUM pose file's, else --rate)",
+    )
+    p.add_argument(
+        "--timestamp-unit", choices=TIMESTAMP_UNITS, default="s", help=h("timestamp_unit")
+    )
+    p.add_argument("--rate", type=float, default=10.0, metavar="HZ", help=h("rate_hz"))
+    p.add_argument("--sensor-height", type=float, metavar="M", help=h("sensor_height_m"))
+    p.add_argument(
+        "--extrinsic", type=Path, help="a 4 x 4 (or 3 x 4) ego<-sensor matrix, row-major"
+    )
+    p.add_argument("--frame", choices=("sensor", "ego"), default="sensor", help=h("frame"))
+    p.add_argument(
+        "--ego-box",
+        metavar="XMIN,XMAX,YMIN,YMAX",
+        help=h("ego_box") + "; write --ego-box=-2,2,-1,1 when it starts with a minus",
+    )
+    p.add_argument("--drop-invalid", action="store_true", help=h("drop_invalid"))
+    p.set_defaults(func=convert_points, outputs=("out",))
+
+
+# a PointsConfig field -> the flag that sets it (its errors name the flag)
+_POINTS_FLAGS = {
+    "columns": "--columns",
+    "bin_columns": "--bin-columns",
+    "rate_hz": "--rate",
+    "sensor_height_m": "--sensor-height",
+    "ego_box": "--ego-box",
+}
+
+
+def _number_list(flag: str, text: str, count: int) -> tuple[float, ...]:
+    parts = [t.strip() for t in text.split(",")]
+    try:
+        vals = tuple(float(t) for t in parts)
+    except ValueError:
+        raise InputError(
+            flag, f"expected {count} numbers separated by commas, got {text!r}"
+        ) from None
+    if len(vals) != count:
+        raise InputError(flag, f"expected {count} numbers separated by commas, got {len(vals)}")
+    return vals
+
+
+def convert_points(args: argparse.Namespace) -> int:
+    from semanticflow_core.data.points import PointsConfig
+    from semanticflow_core.data.points import convert_points as run
+
+    cols = () if args.columns is None else tuple(c.strip() for c in args.columns.split(","))
+    box = None if args.ego_box is None else _number_list("--ego-box", args.ego_box, 4)
+    try:
+        cfg = PointsConfig(
+            columns=cols,
+            bin_columns=args.bin_columns,
+            pose_format=args.pose_format,
+            timestamp_unit=args.timestamp_unit,
+            rate_hz=args.rate,
+            sensor_height_m=args.sensor_height,
+            frame=args.frame,
+            ego_box=box,
+            drop_invalid=args.drop_invalid,
+        )
+    except InputError as e:
+        field = (e.source or "").removeprefix("PointsConfig.")
+        if field in _POINTS_FLAGS:
+            raise InputError(_POINTS_FLAGS[field], e.problem) from None
+        raise
+    bar = Bar("convert")
+    try:
+        rep = run(
+            args.folder,
+            args.out,
+            cfg,
+            poses=args.poses,
+            timestamps=args.timestamps,
+            extrinsic=args.extrinsic,
+            progress=bar,
+        )
+    finally:
+        bar.close()
+    poses = f"poses {rep.pose_format}" if rep.pose_format else "no poses (ego motion is estimated)"
+    dt = "" if rep.frames < 2 else f", median interval {rep.median_interval_s:.3f} s"
+    print(
+        f"wrote {args.out} ({rep.frames} frames, {rep.points} points; {poses}; "
+        f"timestamps from {rep.timestamps_from}{dt})"
+    )
+    if cfg.ego_box is not None:
+        kept = rep.points + rep.box_dropped
+        share = 100.0 * rep.box_dropped / max(kept, 1)
+        print(
+            f"ego box: dropped {rep.box_dropped} of {kept} points ({share:.2f}%) "
+            f"over {rep.frames} frames"
+        )
     return 0
 
 
