@@ -5,8 +5,8 @@ Keys per frame (DESIGN.md): ``dufo`` (N u8, coarse ψ), ``cluster`` (N int32, 0 
 ``ground`` (N bool), ``cluster_raw`` (N int32, before consensus), ``icp_fitness``,
 ``icp_rmse`` and ``ego_source``, and ``point_valid`` (N bool) in a frame that lost invalid
 points (:mod:`..data.validity`: their rows hold ψ 0 and cluster 0). File attributes: the
-resolved config (JSON) and its digest, the scene's name and fingerprint, mean per-stage
-seconds, and the version.
+resolved config (JSON) and its digest, the scene's name and content fingerprint, mean
+per-stage seconds, the sanity warnings (JSON list of lines, :mod:`.sanity`), the version.
 """
 
 from __future__ import annotations
@@ -26,16 +26,19 @@ from ..data.validity import expand, valid_rows, with_validity
 from ..errors import InputError
 from .config import CoarseConfig
 from .pipeline import FrameLabels
+from .sanity import SanityConfig, frame_sanity, scene_warnings
 
 # The file attribute that tells a label sidecar from a scene (both are HDF5).
 KIND = "semanticflow-coarse-labels"
 
 
 def scene_fingerprint(scene: Scene) -> str:
-    """Cheap identity of a scene from metadata only: timestamps and point counts."""
+    """Identity of a scene's content: its timestamps and the hash of each frame's arrays
+    (:meth:`Scene.frame_digest`), so labels go stale when any point or pose changes.
+    Reads every frame once; a scene already read (labelled) pays only the hashing."""
     h = hashlib.sha256()
     for i, ts in enumerate(scene.timestamps):
-        h.update(f"{ts}:{scene.file_points(i)};".encode())
+        h.update(f"{ts}:{scene.frame_digest(i)};".encode())
     return h.hexdigest()[:16]
 
 
@@ -43,19 +46,35 @@ def default_labels_path(scene_path: Path) -> Path:
     return scene_path.with_name(scene_path.stem + ".labels.h5")
 
 
-def up_to_date(path: Path, scene: Scene, cfg: CoarseConfig) -> bool:
-    """True when ``path`` holds labels of this scene made with this config."""
+#: What :func:`labels_status` says of a sidecar that :func:`up_to_date` accepts.
+UP_TO_DATE = "up to date"
+#: ... of one made from other content of the scene (a point or a pose changed since).
+STALE = "stale"
+
+
+def labels_status(path: Path, scene: Scene, cfg: CoarseConfig | None = None) -> str:
+    """Whether ``path`` holds labels of this scene's current content (made with ``cfg``
+    when given): :data:`UP_TO_DATE`, :data:`STALE` (the scene changed since), or why
+    not: "missing", "unreadable", "another config", "another frame count"."""
     if not path.is_file():
-        return False
+        return "missing"
     try:
         with h5py.File(path, "r") as f:
-            return (
-                f.attrs.get("config_digest") == cfg.digest()
-                and f.attrs.get("scene_fingerprint") == scene_fingerprint(scene)
-                and len(f) == len(scene)
-            )
+            attrs, frames = dict(f.attrs), len(f)
     except OSError:
-        return False
+        return "unreadable"
+    if cfg is not None and attrs.get("config_digest") != cfg.digest():
+        return "another config"
+    if frames != len(scene):
+        return "another frame count"
+    if checks.text(attrs.get("scene_fingerprint", b"")) != scene_fingerprint(scene):
+        return STALE
+    return UP_TO_DATE
+
+
+def up_to_date(path: Path, scene: Scene, cfg: CoarseConfig) -> bool:
+    """True when ``path`` holds labels of this scene's content made with this config."""
+    return labels_status(path, scene, cfg) == UP_TO_DATE
 
 
 def write_labels(
@@ -64,8 +83,10 @@ def write_labels(
     labels: Iterable[FrameLabels],
     cfg: CoarseConfig,
     on_frame: Callable[[FrameLabels], None] | None = None,
+    sanity: SanityConfig | None = None,
 ) -> dict[str, float]:
-    """Write ``labels`` (one per frame of ``scene``) atomically; returns mean seconds per stage."""
+    """Write ``labels`` (one per frame of ``scene``) atomically, with the scene's sanity
+    warnings (:mod:`.sanity`) in the attribute ``warnings``; returns mean seconds per stage."""
     totals: dict[str, float] = {}
     count = 0
     attrs = {
@@ -76,9 +97,11 @@ def write_labels(
         "version": __version__,
         "kind": KIND,
     }
+    checked = []
     with SceneWriter(path, attrs=attrs) as w:
         for lab in labels:
             valid = scene.point_valid(count)  # rows of the file's points, not the kept ones
+            checked.append(frame_sanity(count, scene.frame(count, only=()).points, lab, sanity))
             data = {
                 "dufo": expand(lab.dufo.astype(np.uint8), valid, 0),
                 "cluster": expand(lab.cluster.astype(np.int32), valid, 0),
@@ -98,6 +121,7 @@ def write_labels(
                 on_frame(lab)
         means = {k: v / max(count, 1) for k, v in totals.items()}
         w.set_attr("seconds_per_frame", means)
+        w.set_attr("warnings", scene_warnings(scene.timestamps, checked, sanity))
     return means
 
 
@@ -108,6 +132,14 @@ class LabelsFile:
     path: Path
     attrs: dict
     timestamps: list[int]
+
+    @property
+    def warnings(self) -> list[str]:
+        """The sanity warnings ``label`` found (:mod:`.sanity`); none in older files."""
+        import json
+
+        raw = self.attrs.get("warnings")
+        return [] if raw is None else [str(w) for w in json.loads(raw)]
 
     def frame(self, i: int, expected_points: int | None = None) -> FrameLabels:
         """Frame ``i``'s labels, for the points a scene read with ``drop_invalid`` keeps
@@ -155,8 +187,10 @@ class LabelsFile:
             )
 
 
-def open_labels(path: str | Path, scene: Scene | None = None) -> LabelsFile:
-    """Open a label sidecar; with ``scene``, check that its timestamps are the scene's."""
+def open_labels(path: str | Path, scene: Scene | None = None, fresh: bool = True) -> LabelsFile:
+    """Open a label sidecar; with ``scene``, check that its timestamps are the scene's
+    and, with ``fresh``, warn (one line) when the scene's content changed since the labels
+    were made (:func:`scene_fingerprint`; every frame is read once for it)."""
     path = Path(path)
     if path.is_dir():
         raise InputError(path, "a folder, not a label file (SCENE.labels.h5)")
@@ -173,4 +207,12 @@ def open_labels(path: str | Path, scene: Scene | None = None) -> LabelsFile:
         raise InputError(path, f"{what} a label file (`semanticflow label` writes those)")
     if scene is not None and stamps != scene.timestamps:
         raise InputError(path, f"its {len(stamps)} timestamps are not those of {scene.path.name}")
+    if scene is not None and fresh and attrs.get("scene_fingerprint") != scene_fingerprint(scene):
+        import warnings
+
+        warnings.warn(
+            f"{path}: stale: {scene.path.name} changed since these labels were made "
+            f"(run `semanticflow label {scene.path}` again)",
+            stacklevel=2,
+        )
     return LabelsFile(path, attrs, stamps)

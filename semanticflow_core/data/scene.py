@@ -16,8 +16,10 @@ frame.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +57,7 @@ class Scene:
         self.path = Path(path)
         self.drop_invalid = drop_invalid
         self._valid: dict[int, np.ndarray | None] = {}
+        self._digests: dict[int, str] = {}
         if not self.path.exists():
             raise InputError(self.path, "no such file")
         if not self.path.is_file():
@@ -186,6 +189,9 @@ class Scene:
                 continue
             if key in g:
                 values[field] = checks.as_dtype(where, key, g[key], dtype)
+        if only is None and i % len(self) not in self._digests:  # every key was read
+            arrays = {k: values[f] for k, (f, _) in _KEYS.items() if f in values}
+            self._digests[i % len(self)] = _digest({**arrays, "ego_motion": self.ego_motion(i)})
         frame = Frame(timestamp_ns=self.timestamps[i], **values)
         if not self.drop_invalid:
             return frame.validate(where, hint=" (--drop-invalid drops them)")
@@ -196,6 +202,19 @@ class Scene:
         if self._valid[i] is not None:
             frame = frame.select(self._valid[i])
         return frame.validate(where)
+
+    def frame_digest(self, i: int) -> str:
+        """A hash of frame ``i``'s arrays as the file holds them (points, poses, ground
+        truth, every row, invalid ones included): any change of the frame changes it. Kept
+        from the frame's first full read, so a labelling pass pays nothing more."""
+        i %= len(self)
+        if i not in self._digests:
+            try:
+                self.frame(i)
+            except InputError:  # a frame refused for its invalid points still has a hash
+                if i not in self._digests:
+                    raise
+        return self._digests[i]
 
     def ego_motion(self, i: int) -> np.ndarray | None:
         """Stored ``ego_motion`` of frame ``i`` (t -> t+1), or None."""
@@ -236,26 +255,97 @@ def frame_where(path: str | Path, index: int | None, timestamp: int | str) -> st
     return f"{path} [{frame_name(index, timestamp)}]"
 
 
-def scene_files(root: str | Path) -> list[Path]:
-    """The scenes ``root`` names: a file is itself; a folder gives its ``*.h5`` files
-    without the ``*.labels.h5`` sidecars beside them, sorted."""
+# What a file's ``kind`` attribute says it is: the project's other HDF5 outputs, which
+# sit beside the scenes and which a glob picks up. A scene has no ``kind``.
+KINDS = {
+    "semanticflow-coarse-labels": "label sidecar",
+    "semanticflow-predictions": "prediction file",
+}
+
+
+# ... and the names `label` and `infer` give them by default.
+_NAMED = {
+    ".labels.h5": KINDS["semanticflow-coarse-labels"],
+    ".pred.h5": KINDS["semanticflow-predictions"],
+}
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """What the roots named: the scene files, the other project files skipped (path and
+    what it is), and the error of each file that cannot be read."""
+
+    scenes: list[Path]
+    skipped: list[tuple[Path, str]]
+    broken: list[InputError]
+
+
+def file_kind(path: Path) -> str | None:
+    """What ``path`` is by its ``kind`` attribute: None for a scene, else a description
+    (e.g. "label sidecar"). Raises :class:`InputError` when it is not readable HDF5."""
+    try:
+        with h5py.File(path, "r") as f:
+            kind = f.attrs.get("kind")
+    except OSError as e:
+        raise InputError(path, f"not a readable HDF5 file ({_short(e)})") from None
+    if kind is None:
+        return None
+    kind = _plain(kind)
+    return KINDS.get(kind, f"'{kind}' file")
+
+
+def discover(roots: list[str | Path]) -> Discovery:
+    """The scenes ``roots`` name, taken by their ``kind`` attribute: a file is itself, a
+    folder gives its ``*.h5`` files, sorted. Sidecars and predictions (by the attribute,
+    or by their default names ``*.labels.h5``, ``*.pred.h5``) are skipped, also when named
+    explicitly (as a shell glob does); an unreadable file is reported, not raised, so a
+    dataset goes on past a broken member. A missing root is raised."""
+    scenes: list[Path] = []
+    skipped: list[tuple[Path, str]] = []
+    broken: list[InputError] = []
+    for root in map(Path, roots):
+        if not root.exists():
+            raise InputError(root, "no such file or folder")
+        for path in sorted(root.glob("*.h5")) if root.is_dir() else [root]:
+            named = next((k for end, k in _NAMED.items() if path.name.endswith(end)), None)
+            try:  # by the attribute; by the name too, so a truncated sidecar is no scene
+                kind = file_kind(path) or named
+            except InputError as e:
+                if named:
+                    skipped.append((path, named))
+                else:
+                    broken.append(e)
+                continue
+            if kind is None:
+                scenes.append(path)
+            else:
+                skipped.append((path, kind))
+    return Discovery(scenes, skipped, broken)
+
+
+def scene_files(root: str | Path, skip_broken: bool = False) -> list[Path]:
+    """The scenes ``root`` names (:func:`discover`): a file is itself, a folder gives
+    its scene files without the sidecars and predictions beside them, sorted. A file that
+    cannot be read is raised unless ``skip_broken`` (a caller that reported it)."""
     root = Path(root)
-    if not root.exists():
-        raise InputError(root, "no such file or folder")
+    found = discover([root])
+    if found.broken and (not skip_broken or not found.scenes):  # nothing else to go on with
+        raise found.broken[0]
     if not root.is_dir():
-        return [root]
-    paths = sorted(p for p in root.glob("*.h5") if not p.name.endswith(".labels.h5"))
-    if not paths:
+        if found.skipped:
+            raise InputError(root, f"a {found.skipped[0][1]}, not a scene")
+        return found.scenes or [root]
+    if not found.scenes:
         raise InputError(root, "no scene files (*.h5) in this folder")
-    return paths
+    return found.scenes
 
 
-def pooled_scene_files(roots: list[str | Path]) -> list[Path]:
+def pooled_scene_files(roots: list[str | Path], skip_broken: bool = False) -> list[Path]:
     """The scenes of several roots (files or folders, :func:`scene_files`), in order; a
     scene named twice is refused, since training would count its pairs twice."""
     out: list[Path] = []
     for root in roots:
-        out += scene_files(root)
+        out += scene_files(root, skip_broken)
     seen: dict[Path, Path] = {}
     for path in out:
         real = path.resolve()
@@ -377,6 +467,17 @@ def _attr(v: Any) -> Any:
     import json
 
     return json.dumps(v, sort_keys=True) if isinstance(v, dict | list) else v
+
+
+def _digest(arrays: dict[str, np.ndarray | None]) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    for key in sorted(arrays):
+        a = arrays[key]
+        if a is not None:
+            a = np.ascontiguousarray(a)
+            h.update(f"{key}:{a.dtype.str}:{a.shape};".encode())
+            h.update(a.data)
+    return h.hexdigest()
 
 
 def _plain(v: Any) -> Any:

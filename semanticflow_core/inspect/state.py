@@ -18,6 +18,7 @@ import torch
 
 from ..coarse.pipeline import FrameLabels
 from ..coarse.report import QualityReport
+from ..coarse.sanity import frame_sanity, frame_warnings
 from ..data.frame import FramePair
 from ..eval.evaluate import SegScores
 from ..eval.flow import (
@@ -114,6 +115,13 @@ class FrameState:
     @property
     def timestamp_ns(self) -> int:
         return self.pair.frame0.timestamp_ns
+
+    @property
+    def warnings(self) -> list[str]:
+        """The labels' sanity warnings on this frame (:mod:`..coarse.sanity`)."""
+        f0, f1 = self.pair.frame0, self.pair.frame1
+        checked = frame_sanity(self.index, f0.points, self.labels)
+        return frame_warnings(checked, (f1.timestamp_ns - f0.timestamp_ns) / 1e9)
 
     @property
     def has_ground_truth(self) -> bool:

@@ -82,7 +82,9 @@ class TrainingPairs(torch.utils.data.Dataset):
         self.names = distinct_names(list(scenes))  # cache entries of two scene_000.h5 apart
         if cfg.supervised:
             labels = []  # supervision and ground come from the scenes themselves
-        self.labels = [open_labels(p, s) for p, s in zip(labels, self.scenes, strict=False)]
+        self.labels = [
+            open_labels(p, s, fresh=False) for p, s in zip(labels, self.scenes, strict=False)
+        ]
         self.index = [(k, i) for k, s in enumerate(self.scenes) for i in range(s.num_pairs)]
         if not self.index:
             raise InputError(scenes[0], "no frame pairs to train on")

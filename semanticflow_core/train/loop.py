@@ -132,6 +132,7 @@ def train(
     on_step: Callable[[int, SemanticFlowNet], None] | None = None,
     prepare_progress: Callable[[int, int], None] | None = None,
     val_data: Path | list[Path] | None = None,
+    skip_broken: bool = False,
 ) -> TrainResult:
     """Train per ``cfg`` on the scenes in ``data`` (a scene file or folder, or a list of
     them, pooled) into ``run_dir``.
@@ -141,6 +142,8 @@ def train(
     validation frame; it must leave the model as it found it. ``prepare_progress(done,
     total)`` follows the pair cache being built (:mod:`.pair_cache`). ``val_data`` (scenes
     with ground truth) is scored every ``cfg.val_every`` steps (:mod:`.validate`).
+    ``skip_broken``: train on the rest of a folder that holds an unreadable file (the
+    caller reported it) instead of refusing.
     """
     rank, world = _dist()
     device = device or (
@@ -165,13 +168,13 @@ def train(
     init = initial_weights(cfg) if cfg.init and not resume else None
 
     roots = _paths(data)
-    scenes = pooled_scene_files(roots)
+    scenes = pooled_scene_files(roots, skip_broken)
     if cfg.data_shares and len(cfg.data_shares) != len(roots):
         raise InputError(
             "--data-share", f"{len(cfg.data_shares)} shares for {len(roots)} --data roots"
         )
     # the source (--data root) of each scene, in pooled order
-    scene_source = [j for j, r in enumerate(roots) for _ in scene_files(r)]
+    scene_source = [j for j, r in enumerate(roots) for _ in scene_files(r, skip_broken)]
     val_scenes = pooled_scene_files(_paths(val_data)) if val_data and cfg.val_every else []
     select = f"val/{cfg.select_by}"
     best = best_so_far(run_dir / "metrics.jsonl", select, start) if resume else None

@@ -88,7 +88,7 @@ def test_label_a_scene_with_nan_points(tmp_path):
     assert not (tmp_path / "nan.labels.h5").exists()
 
 
-def test_a_sidecar_caught_by_a_glob_is_refused_before_any_work(sim_scene, tmp_path):
+def test_a_sidecar_caught_by_a_glob_is_skipped_with_one_note(sim_scene, tmp_path):
     # `label DIR/scene_*.h5` run a second time also matches scene_000.labels.h5
     scene = tmp_path / "scene_000.h5"
     shutil.copy(sim_scene, scene)
@@ -97,8 +97,13 @@ def test_a_sidecar_caught_by_a_glob_is_refused_before_any_work(sim_scene, tmp_pa
     other = tmp_path / "scene_001.h5"
     shutil.copy(sim_scene, other)
     res = run("label", scene, sidecar, other, "--jobs", "2")
-    _one_line_error(res, str(sidecar), "'semanticflow-coarse-labels' file, not a scene")
-    assert not (tmp_path / "scene_001.labels.h5").exists()  # refused before any labelling
+    assert res.returncode == 0, res.stderr
+    notes = [ln for ln in res.stderr.splitlines() if "note:" in ln]
+    assert notes == [
+        "semanticflow: note: skipped 1 label sidecar, not scenes (scene_000.labels.h5)"
+    ]
+    assert f"up to date: {sidecar}" in res.stdout
+    assert f"labelled: {tmp_path / 'scene_001.labels.h5'}" in res.stdout
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])

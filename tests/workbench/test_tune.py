@@ -237,7 +237,10 @@ def test_cli_refuses_a_busy_port_and_a_folder_without_scenes(capsys, tmp_path, d
         s.listen()
         port = s.getsockname()[1]
         assert main(["tune", "--data", str(data_dir), "--port", str(port)]) == 2
-    _one_line(capsys, f"127.0.0.1:{port}", "in use")
+    note, error = capsys.readouterr().err.strip().splitlines()  # the folder's sidecar, noted
+    assert note == "semanticflow: note: skipped 1 label sidecar, not scenes (scene.labels.h5)"
+    assert error.startswith("semanticflow: error: ") and f"127.0.0.1:{port}" in error
+    assert "in use" in error
 
 
 def test_cli_runs_streamlit_headless_without_a_display(monkeypatch, tmp_path):

@@ -93,3 +93,35 @@ def rerun_exe() -> str:
         return str(beside.relative_to(Path.cwd()))
     except ValueError:
         return str(beside)
+
+
+def find_scenes(roots: list[Path]) -> tuple[list[Path], int]:
+    """The scenes of ``roots`` (files or folders, taken by their ``kind`` attribute), and
+    how many files could not be read. One note names the sidecars and predictions skipped;
+    one error line per unreadable file, so a dataset goes on past a broken member (the
+    command then exits 2). No scene at all is an error."""
+    import sys
+
+    from semanticflow_core.data.scene import discover
+
+    found = discover(roots)
+    if not found.scenes:  # nothing to go on with: the one line says why
+        if found.broken:
+            raise found.broken[0]
+        if found.skipped and not any(Path(r).is_dir() for r in roots):
+            path, kind = found.skipped[0]
+            raise InputError(path, f"a {kind}, not a scene")
+        where = roots[0] if len(roots) == 1 else " ".join(map(str, roots))
+        skipped = f" ({len(found.skipped)} other files skipped)" if found.skipped else ""
+        raise InputError(where, f"no scene files (*.h5){skipped}")
+    if found.skipped:
+        kinds: dict[str, int] = {}
+        for _, kind in found.skipped:
+            kinds[kind] = kinds.get(kind, 0) + 1
+        what = ", ".join(f"{n} {k}{'s' if n > 1 else ''}" for k, n in kinds.items())
+        names = ", ".join(p.name for p, _ in found.skipped[:3])
+        more = f" and {len(found.skipped) - 3} more" if len(found.skipped) > 3 else ""
+        print(f"semanticflow: note: skipped {what}, not scenes ({names}{more})", file=sys.stderr)
+    for e in found.broken:
+        print(f"semanticflow: error: {e}", file=sys.stderr)
+    return found.scenes, len(found.broken)

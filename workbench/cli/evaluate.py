@@ -10,7 +10,7 @@ from pathlib import Path
 from semanticflow_core.atomic import atomic_path
 from semanticflow_core.errors import InputError
 
-from .common import add_drop_invalid
+from .common import add_drop_invalid, find_scenes
 
 
 def register(sub) -> None:
@@ -186,7 +186,6 @@ def export_av2(args: argparse.Namespace) -> int:
 
 def bench(args: argparse.Namespace) -> int:
     from semanticflow_core.bench.run import run_bench
-    from semanticflow_core.data import scene_files
     from semanticflow_core.train.checkpoint import load_model
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -199,7 +198,7 @@ def bench(args: argparse.Namespace) -> int:
     model = cfg = None
     if args.checkpoint:
         model, cfg, _ = load_model(args.checkpoint)
-    scenes = scene_files(args.data)
+    scenes, broken = find_scenes([args.data])  # a broken member: its line, then exit 2
     rows = [r.row() for r in run_bench(scenes, methods, model, cfg, args.max_pairs)]
     for name, (m, c, _) in extra:
         (r,) = run_bench(scenes, ["semanticflow"], m, c, args.max_pairs)
@@ -251,7 +250,7 @@ def bench(args: argparse.Namespace) -> int:
                 + "\n"
             )
         print(f"\ntables: {args.json}")
-    return 0
+    return 2 if broken else 0
 
 
 def _by_preset(rows: list[dict]) -> dict[str, list[dict]]:

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
 from .batch import add_ray_flag
-from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config
+from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config, find_scenes
 
 
 def register(sub) -> None:
@@ -48,6 +49,16 @@ def _out_path(scene: Path, out: Path | None, many: bool) -> Path:
     return out
 
 
+def _check_out(out: Path | None, many: bool) -> None:
+    """Refuse an ``--out`` that cannot hold what is written, before any work."""
+    if out is None:
+        return
+    if many and (out.suffix == ".h5" or out.is_file()):
+        raise InputError(out, "with several scenes --out must be a folder")
+    if not many and out.is_dir():
+        raise InputError(out, "is a folder; with one scene --out names the label file (.h5)")
+
+
 def label_one(
     scene_path: Path, out: Path, cfg, force: bool, show_progress: bool, drop_invalid: bool = False
 ) -> tuple[str, Path, dict]:
@@ -72,40 +83,46 @@ def label_one(
 
 def run(args: argparse.Namespace) -> int:
     from semanticflow_core.atomic import atomic_path
-    from semanticflow_core.coarse.labels_file import open_labels, up_to_date
+    from semanticflow_core.coarse.labels_file import STALE, UP_TO_DATE, labels_status, open_labels
     from semanticflow_core.coarse.report import quality_report
     from semanticflow_core.data import Scene, open_scene
-    from semanticflow_core.data.scene import scene_files
 
     from .batch import report_failures, run_batch
 
     cfg = coarse_config(args.config, args.preset)
     if args.jobs < 1:
         raise InputError("--jobs", f"must be at least 1, got {args.jobs}")
-    scenes = [s for root in args.scenes for s in scene_files(root)]  # a folder: its scenes
-    many = len(scenes) > 1
-    if many and args.out is not None and args.out.suffix == ".h5":
-        raise InputError(args.out, "with several scenes --out must be a folder")
+    # a folder: its scenes; sidecars and predictions (a glob's catch) skipped with a note
+    scenes, broken = find_scenes(args.scenes)
+    many = len(scenes) > 1 or any(r.is_dir() for r in args.scenes)  # --out is a folder
+    _check_out(args.out, many)
     jobs = [(s, _out_path(s, args.out, many)) for s in scenes]
     results, todo = [], []
     for s, o in jobs:  # fail before any work on a bad argument
-        # a sidecar caught by a glob, or no scene at all; the dropped points' warning
-        with open_scene(s, args.drop_invalid) as scene:
-            if not args.force and up_to_date(o, scene, cfg):  # no worker, no Ray for it
-                results.append(("up to date", o, {}))
-            else:
-                todo.append((s, o))
+        with open_scene(s, args.drop_invalid) as scene:  # the dropped points' warning
+            status = "forced" if args.force else labels_status(o, scene, cfg)
+        if status == UP_TO_DATE:  # no worker, no Ray for it
+            results.append((UP_TO_DATE, o, {}))
+            continue
+        if status == STALE:
+            print(f"stale: {o} (the scene's points or poses changed since): relabelling")
+        todo.append((s, o))
     batch = None
+    # force: the status above was just checked (the worker would read every frame again)
     if not many and args.ray is None:  # one scene: its own bar, frames per pass
-        results += [label_one(s, o, cfg, args.force, True, args.drop_invalid) for s, o in todo]
+        results += [label_one(s, o, cfg, True, True, args.drop_invalid) for s, o in todo]
     elif todo:  # a dataset: one bar over the scenes, and a failed scene does not stop the rest
-        work = [(s, o, cfg, args.force, False, args.drop_invalid) for s, o in todo]
+        work = [(s, o, cfg, True, False, args.drop_invalid) for s, o in todo]
         batch = run_batch(label_one, work, args.jobs, "label", "scene", args.ray)
         results += batch.done
     for status, path, seconds in sorted(results, key=lambda r: str(r[1])):
-        note = "nothing to do" if status == "up to date" else _fmt_seconds(seconds)
+        note = "nothing to do" if status == UP_TO_DATE else _fmt_seconds(seconds)
         print(f"{status}: {path} (config {cfg.digest()}) {note}")
+        for line in open_labels(path).warnings:  # found while labelling, kept in the file
+            print(f"semanticflow: warning: {path}: {line}", file=sys.stderr)
     failures = 0 if batch is None else report_failures(batch, len(jobs), "scenes")
+    if broken:
+        failures = 2
     finished = {path for _, path, _ in results}
     if args.report or args.json:
         reports = {}

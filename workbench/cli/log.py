@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import warnings
 from contextlib import ExitStack
 from pathlib import Path
 
@@ -137,6 +138,8 @@ def log_scene(
         selected = parse_frames(frames, len(scene))
         wanted = [i for i in selected if i + 1 < len(scene)]
         lab = open_labels(labels, scene) if labels else None
+        for line in lab.warnings if lab else ():  # what `label` found over the scene
+            warnings.warn(f"{labels}: {line}", stacklevel=1)
         model = load_setup(checkpoint, device, preset) if checkpoint else None
         model_b = load_setup(compare, device, preset) if compare else None
         read_a = _reader(files, pred, scene, wanted)
@@ -197,5 +200,8 @@ def _reader(files: ExitStack, path: Path | None, scene, wanted: list[int]):
     from semanticflow_core.eval.evaluate import open_predictions
     from semanticflow_core.inspect.predictions import file_prediction
 
+    from .review import check_predictions_scene
+
+    check_predictions_scene(path, scene, wanted)  # another scene's: name both
     f = files.enter_context(open_predictions(path, scene, wanted))
     return lambda i, pair: file_prediction(f, pair, path, i)

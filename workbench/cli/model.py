@@ -8,7 +8,7 @@ from pathlib import Path
 from semanticflow_core.config import field_choices
 from semanticflow_core.errors import InputError
 
-from .common import Bar, add_drop_invalid
+from .common import Bar, add_drop_invalid, find_scenes
 
 #: Validation interval when ``--val`` is given and the config sets none.
 VAL_EVERY = 250
@@ -174,6 +174,10 @@ def train(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     quiet = int(os.environ.get("RANK", "0")) != 0
+    # a folder's sidecars and predictions are skipped with a note, and a broken member
+    # with its error line: training goes on with the rest and exits 2 at the end
+    scenes, broken = find_scenes(args.data)
+    data = [r for r in args.data if r.is_dir() or r in scenes]
     live = None if quiet or args.rerun is None else _live_view(args, cfg)
     bar = None if quiet else Bar(f"train {cfg.preset}", unit="step", leave=True)
 
@@ -187,7 +191,7 @@ def train(args: argparse.Namespace) -> int:
     try:
         res = run(
             cfg,
-            args.data,
+            data,
             args.out,
             resume=args.resume,
             device=args.device,
@@ -195,6 +199,7 @@ def train(args: argparse.Namespace) -> int:
             message=None if quiet else tqdm.write,
             on_step=None if live is None else live.on_step,
             val_data=args.val,
+            skip_broken=True,
         )
     finally:
         if bar is not None:
@@ -207,7 +212,7 @@ def train(args: argparse.Namespace) -> int:
             f"run {res.run_dir}: {res.steps} steps, final loss {res.final_loss:.4f}"
             + ("" if res.ddp_identical is None else f", ranks identical: {res.ddp_identical}")
         )
-    return 0
+    return 2 if broken else 0
 
 
 def _live_view(args: argparse.Namespace, cfg):
@@ -230,6 +235,9 @@ def _live_view(args: argparse.Namespace, cfg):
 def infer(args: argparse.Namespace) -> int:
     import json
 
+    from .view import check_input_files
+
+    check_input_files([args.scene], [args.checkpoint])  # before torch loads (seconds)
     from semanticflow_core.data import open_scene
     from semanticflow_core.model.gate import GateConfig
     from semanticflow_core.model.infer import infer_scene

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
-from ..ports import check_port, warn_if_exposed
+from ..ports import add_bind_arg, bind_of, check_port, warn_if_exposed
 
 APP = Path(__file__).resolve().parent.parent / "tune" / "app.py"
 
@@ -23,7 +23,7 @@ def register(sub) -> None:
     p.add_argument(
         "--data", type=Path, default=Path("sample_logs"), help="folder of scene files (.h5)"
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default %(default)s)")
+    add_bind_arg(p, "serve on")
     p.add_argument("--port", type=int, default=8501, help="port to serve on (default %(default)s)")
     p.set_defaults(func=run)
 
@@ -43,17 +43,24 @@ def streamlit_command(data: Path, host: str, port: int) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..tune.compute import scene_files
+    # A missing folder or one without scenes fails before the app (and torch) starts;
+    # semanticflow_core.data imports neither torch nor streamlit.
+    from .common import find_scenes
 
-    scene_files(args.data)  # a missing folder or one without scenes: fail before starting
-    warn_if_exposed(args.host)
-    check_port(args.host, args.port)
+    if not args.data.exists():
+        raise InputError(args.data, "no such folder")
+    if not args.data.is_dir():
+        raise InputError(args.data, "not a folder (give the folder holding the scene files)")
+    find_scenes([args.data])  # its note and a line per broken file; the app lists the rest
+    host, flag = bind_of(args)
+    warn_if_exposed(host, flag)
+    check_port(host, args.port, flag)
     if importlib.util.find_spec("streamlit") is None or importlib.util.find_spec("plotly") is None:
         raise InputError(
             "semanticflow tune", "needs streamlit and plotly: pip install -e '.[viewers]'"
         )
-    print(f"tune: http://{args.host}:{args.port}  (data {args.data}; Ctrl-C stops)", flush=True)
-    cmd = streamlit_command(args.data.resolve(), args.host, args.port)
+    print(f"tune: http://{host}:{args.port}  (data {args.data}; Ctrl-C stops)", flush=True)
+    cmd = streamlit_command(args.data.resolve(), host, args.port)
     # Become the server (no child to forward Ctrl-C or SIGTERM to, none left behind).
     os.execv(cmd[0], cmd)
     return 0  # not reached

@@ -343,6 +343,7 @@ def frame_markdown(state: FrameState, configs: dict[str, dict] | None = None) ->
         f"Ego motion from **{lab.ego_source or 'n/a'}** (ICP fitness {lab.icp_fitness:.3f}, "
         f"RMSE {lab.icp_rmse:.4f} m).",
     ]
+    lines += [f"**Label warning:** {w}" for w in state.warnings]
     if not state.has_ground_truth:
         lines.append("_No ground truth: EPE, confusion and metrics are not shown._")
     if state.harm is not None:

@@ -20,6 +20,7 @@ import numpy as np
 from semanticflow_core.coarse.config import CoarseConfig
 from semanticflow_core.coarse.pipeline import FrameLabels
 from semanticflow_core.coarse.report import QualityReport
+from semanticflow_core.coarse.sanity import frame_sanity, scene_warnings
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data import open_scene
 from semanticflow_core.data import scene_files as core_scene_files
@@ -45,13 +46,23 @@ MIN_GT_POINTS = 50
 
 
 def scene_files(data_dir: str | Path) -> list[Path]:
-    """The scene files (``*.h5``, not ``*.labels.h5`` sidecars) of ``data_dir``, sorted."""
+    """The scene files of ``data_dir``, sorted: its ``*.h5`` without the label sidecars,
+    predictions and unreadable files (``semanticflow tune`` names those as it starts)."""
     d = Path(data_dir)
     if not d.exists():
         raise InputError(d, "no such folder")
     if not d.is_dir():
         raise InputError(d, "not a folder (give the folder holding the scene files)")
-    return core_scene_files(d)
+    return core_scene_files(d, skip_broken=True)
+
+
+def unreadable_files(data_dir: str | Path) -> list[str]:
+    """One error line per ``*.h5`` of ``data_dir`` that cannot be read (none for a missing
+    folder: :func:`scene_files` says that)."""
+    from semanticflow_core.data.scene import discover
+
+    d = Path(data_dir)
+    return [str(e) for e in discover([d]).broken] if d.is_dir() else []
 
 
 @dataclass(frozen=True)
@@ -88,6 +99,7 @@ class TuneResult:
     labels: dict[int, FrameLabels]
     notes: tuple[str, ...]
     seconds: float
+    warnings: tuple[str, ...] = ()  # the labels' sanity warnings over these frames
 
     @property
     def key(self) -> tuple:
@@ -123,8 +135,10 @@ def evaluate(
         rep = QualityReport()
         rows, labels = [], {}
         no_flow = no_ego = 0
+        checked = []
         for i, lab in label_frames(scene, start, stop, cfg, context):
             labels[i] = lab
+            checked.append(frame_sanity(i, scene.frame(i, only=()).points, lab))
             quality = None
             if i + 1 < n:
                 pair = scene.pair(i)
@@ -138,6 +152,7 @@ def evaluate(
                 else:
                     no_ego += 1
             rows.append(_row(i, lab, quality))
+        stamps = [scene.timestamps[i] for i in range(start, stop)]
     notes = []
     if no_flow:
         notes.append(
@@ -169,6 +184,7 @@ def evaluate(
         labels=labels,
         notes=tuple(notes),
         seconds=time.perf_counter() - t0,
+        warnings=tuple(scene_warnings(stamps, checked)),
     )
 
 

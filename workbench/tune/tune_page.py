@@ -48,7 +48,8 @@ def _evaluate(path: str, mtime_ns: int, start: int, stop: int, context: int, cfg
 
 @st.cache_data(show_spinner=False, max_entries=32)
 def _top_down(path: str, mtime_ns: int, index: int, labels_key: tuple, _labels):
-    return compute.top_down(path, index, _labels)
+    # Every point: the figure spreads its budget over the classes (figures.balanced_sample)
+    return compute.top_down(path, index, _labels, max_points=sys.maxsize)
 
 
 def _fmt(v, digits: int) -> str:
@@ -200,9 +201,10 @@ def _error_map(res: TuneResult, mtime: int) -> None:
     st.markdown(f"**frame {i}**: {what} (x forward, y left, metres)")
     fig = figures.topdown_figure(view, float(extent))
     st.plotly_chart(fig, key="tune_topdown")
+    drawn = sum(len(t.x) for t in fig.data)
     st.caption(
-        f"{len(view.xy):,} of {view.total:,} points drawn: every ψ error and dynamic point, "
-        "a random share of the rest. Ground and points without valid flow are not scored."
+        f"{drawn:,} of {view.total:,} points drawn, a share of every class (a small class "
+        "whole). Ground and points without valid flow are not scored."
     )
 
 
@@ -280,10 +282,14 @@ def _frames_table(res: TuneResult) -> None:
 def render() -> None:
     st.title("Tune the coarse stage")
     ctrls = controls.controls()
+    broken = compute.unreadable_files(data_dir())
+    for line in broken:  # the folder's other scenes are still listed
+        st.sidebar.error(line)
     try:
         scenes = compute.scene_files(data_dir())
     except InputError as e:
-        st.error(str(e))
+        if not broken:  # else that is the reason, already shown
+            st.error(str(e))
         return
     picked = _sidebar(scenes, ctrls)
     if picked is None:
@@ -311,6 +317,8 @@ def render() -> None:
         f"{res.scored} pair(s) scored, config `{cfg.digest()}`, labelled in {res.seconds:.1f} s"
     )
     _metrics(res)
+    for line in res.warnings:  # the labels look broken: say so before the figures
+        st.warning(f"Label warning: {line}")
     for note in res.notes:
         st.info(note)
     left, right = st.columns([11, 10], gap="medium")

@@ -425,9 +425,10 @@ def _sidecar_config(labels: LabelsFile) -> CoarseConfig:
 
 
 def _metrics_markdown(st: FrameState) -> str:
+    warned = "".join(f"**Label warning:** {w}\n\n" for w in st.warnings)
     if not st.metrics:
-        return "No metrics (no ground truth and no model)."
-    rows = ["| metric | value |", "|---|---|"]
+        return warned + "No metrics (no ground truth and no model)."
+    rows = [warned + "| metric | value |", "|---|---|"]
     for k in sorted(st.metrics):
         v = st.metrics[k]
         rows.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")

@@ -20,6 +20,7 @@ from semanticflow_core.coarse.labels_file import (
 )
 from semanticflow_core.coarse.pipeline import FrameLabels
 from semanticflow_core.data import open_scene
+from semanticflow_core.data.scene import SceneWriter
 from semanticflow_core.errors import InputError
 from tests.conftest import write_toy_scene
 
@@ -94,9 +95,82 @@ def test_every_field_and_attribute_round_trips(toy, tmp_path):
     assert f.frame(0).ground.tolist()[:4] == [True, False, False, True]
 
 
-def test_scene_fingerprint_is_the_first_16_hex_of_sha256_of_stamps_and_counts(toy):
-    text = "".join(f"{ts}:{N};" for ts in STAMPS)
+def _edit(path, frame: int, key: str, change) -> None:
+    """Change dataset ``key`` of frame ``frame`` of a scene file in place."""
+    with h5py.File(path, "r+") as h:
+        ds = h[str(STAMPS[frame])][key]
+        value = ds[()]
+        change(value)
+        ds[...] = value
+
+
+def test_scene_fingerprint_is_sha256_of_stamps_and_frame_hashes(toy):
+    # by hand from the file: blake2b-128 over each dataset's name, dtype, shape and bytes,
+    # in key order (the toy's datasets are stored in the dtypes the reader gives)
+    with h5py.File(toy.path, "r") as h:
+        digests = []
+        for ts in STAMPS:
+            d = hashlib.blake2b(digest_size=16)
+            for key in sorted(h[str(ts)]):
+                a = np.ascontiguousarray(h[str(ts)][key][()])
+                d.update(f"{key}:{a.dtype.str}:{a.shape};".encode())
+                d.update(a.data)
+            digests.append(d.hexdigest())
+    assert [toy.frame_digest(i) for i in range(3)] == digests
+    assert len(set(digests)) == 3
+    text = "".join(f"{ts}:{d};" for ts, d in zip(STAMPS, digests, strict=True))
     assert scene_fingerprint(toy) == hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize(
+    ("key", "change"),
+    [
+        ("lidar", lambda a: a.__setitem__((4, 0), a[4, 0] + 0.5)),  # one point, 0.5 m
+        ("lidar", lambda a: a.__setitem__((9, 2), np.nextafter(a[9, 2], np.inf))),  # one ulp
+        ("pose", lambda a: a.__setitem__((0, 3), a[0, 3] + 1e-9)),
+        ("ego_motion", lambda a: a.__setitem__((1, 3), 0.01)),
+        ("flow", lambda a: a.__setitem__((0, 1), 1.0)),
+    ],
+    ids=["point-0.5m", "point-1ulp", "pose-1nm", "ego-motion", "flow"],
+)
+def test_any_change_of_a_frame_makes_the_labels_stale(tmp_path, key, change):
+    from semanticflow_core.coarse.labels_file import STALE, UP_TO_DATE, labels_status
+
+    path = write_toy_scene(tmp_path / "toy.h5", frames=3, n=N)
+    labels = tmp_path / "toy.labels.h5"
+    cfg = CoarseConfig()
+    with open_scene(path) as scene:
+        write_labels(labels, scene, _labels(), cfg)
+        before = scene_fingerprint(scene)
+    with open_scene(path) as scene:
+        assert labels_status(labels, scene, cfg) == UP_TO_DATE
+        assert scene_fingerprint(scene) == before  # the hash of a fresh read is the same
+    _edit(path, 1, key, change)
+    with open_scene(path) as scene:
+        assert scene_fingerprint(scene) != before
+        assert labels_status(labels, scene, cfg) == STALE
+        with pytest.warns(UserWarning, match="stale: toy.h5 changed since"):
+            open_labels(labels, scene)
+
+
+def test_the_same_content_in_another_file_has_the_same_fingerprint(tmp_path):
+    a = write_toy_scene(tmp_path / "a.h5", frames=3, n=50)  # > 16 rows: gzip-compressed
+    b = tmp_path / "b.h5"
+    with open_scene(a) as scene, SceneWriter(b, compression=None) as w:  # other bytes on disk
+        for i in range(3):
+            w.add(scene.frame(i), ego_motion=scene.ego_motion(i))
+    with open_scene(a) as sa, open_scene(b) as sb:
+        assert a.read_bytes() != b.read_bytes()
+        assert scene_fingerprint(sa) == scene_fingerprint(sb)
+
+
+def test_a_frame_refused_for_its_nan_points_still_has_a_hash(tmp_path):
+    path = write_toy_scene(tmp_path / "toy.h5", frames=3, n=N)
+    _edit(path, 0, "lidar", lambda a: a.__setitem__((2, 1), np.nan))
+    with open_scene(path) as scene:
+        with pytest.raises(InputError, match="invalid"):
+            scene.frame(0)
+        assert len(scene.frame_digest(0)) == 32
 
 
 def test_invalid_rows_hold_zero_and_are_dropped_again_on_reading(tmp_path):
