@@ -7,10 +7,11 @@ rerun-sdk ships (``rerun --serve-web``), reading the file over HTTP; Chromium re
 it with SwiftShader, in a real (virtual) window, because headless screenshots are taken
 before the viewer's WebAssembly has loaded.
 
+Every server listens on loopback only (the rerun web viewer with ``--bind 127.0.0.1``).
 Every process it starts runs in a session of its own and is stopped with all its
-children at the end (``.venv/bin/rerun`` is a Python wrapper that starts the real
-viewer binary as a child, and Chromium starts a dozen), so no rerun server, Xvfb or
-Chromium is left behind, even when the capture fails.
+children at the end (terminated, waited for, killed when it lingers; Chromium starts a
+dozen), so no rerun server, Xvfb or Chromium is left behind, even when the capture
+fails or the script is stopped with Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -68,6 +69,22 @@ def _stop(proc: subprocess.Popen) -> None:
         time.sleep(0.5)
 
 
+def _rerun_binary() -> Path:
+    """The viewer binary rerun-sdk ships (not .venv/bin/rerun, a Python wrapper around it)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.submodule_search_locations:
+        exe = Path(next(iter(spec.submodule_search_locations))) / "rerun"
+        if exe.is_file():
+            return exe
+    return Path(sys.executable).with_name("rerun")
+
+
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt  # so the finally below stops every process
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rrd", type=Path)
@@ -80,7 +97,7 @@ def main() -> int:
             sys.exit(
                 f"rerun_screenshot: {tool} not found (apt-get install xvfb chromium imagemagick)"
             )
-    rerun = Path(sys.executable).with_name("rerun")
+    rerun = _rerun_binary()
     w, h = args.size.split(",")
     display = f":{free_port() % 400 + 100}"
     web, files = free_port(), free_port()
@@ -90,10 +107,12 @@ def main() -> int:
     threading.Thread(target=server.serve_forever, daemon=True).start()
     procs = []
     profile = tempfile.mkdtemp()  # Chromium's profile, removed at the end
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         procs.append(_start(["Xvfb", display, "-screen", "0", f"{w}x{h}x24"]))
         procs.append(_start(
-            [str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(free_port())],
+            [str(rerun), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
+             "--port", str(free_port())],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         ))  # fmt: skip
         time.sleep(4)

@@ -3,11 +3,18 @@ Chromium (``.venv/bin/python scripts/tune_screenshot.py``; needs /usr/bin/chromi
 
 Each visit is a fresh session; the sweep's points are cached server-side, so a few visits
 fill it. The picture with the most colours (the complete page) is kept.
+
+The app listens on loopback only (``--bind 127.0.0.1``). Every process it starts (the
+app, each Chromium with its helpers) runs in a session of its own and is stopped with
+its whole group (terminated, waited for, killed when it lingers), also when a step
+fails or the script gets Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -23,18 +30,57 @@ REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "docs" / "tune.png"
 
 
+def _start(argv: list[str]) -> subprocess.Popen:
+    """A process in a new session: its group holds every child it starts."""
+    return subprocess.Popen(
+        argv, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+
+
+def _stop(proc: subprocess.Popen, wait_s: float = 10) -> None:
+    """SIGTERM to the process's whole group, wait, SIGKILL to what is left."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            continue
+        time.sleep(0.5)  # the leader is gone; its children get the SIGKILL if they linger
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    if proc.poll() is None:
+        proc.wait()
+
+
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt  # so the finally below stops every process
+
+
 def main() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     cmd = [sys.executable, "-m", "workbench.cli", "tune", "--data", str(REPO / "sample_logs"),
-           "--port", str(port)]  # fmt: skip
-    server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+           "--bind", "127.0.0.1", "--port", str(port)]  # fmt: skip
+    signal.signal(signal.SIGTERM, _terminate)
+    server = _start(cmd)
     base = f"http://127.0.0.1:{port}/"
     best, best_colours = None, 0
     tmp = Path(tempfile.mkdtemp())
     try:
+        deadline = time.monotonic() + 300
         while True:
+            if server.poll() is not None:
+                print(f"the tune app exited ({server.returncode})", file=sys.stderr)
+                return 1
+            if time.monotonic() > deadline:
+                print("the tune app did not answer in 300 s", file=sys.stderr)
+                return 1
             try:
                 with urllib.request.urlopen(base + "_stcore/health", timeout=2) as r:
                     if r.read() == b"ok":
@@ -43,15 +89,20 @@ def main() -> int:
                 time.sleep(0.5)
         for k in range(14):
             png = tmp / f"shot{k}.png"
-            subprocess.run(
+            browser = _start(
                 ["/usr/bin/chromium", "--headless", "--no-sandbox", "--disable-gpu",
                  "--disable-quic", "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tempfile.mkdtemp()}", "--window-size=1400,1350",
+                 f"--user-data-dir={tmp / f'profile{k}'}", "--window-size=1400,1350",
                  "--virtual-time-budget=30000", "--run-all-compositor-stages-before-draw",
                  f"--screenshot={png}", base + "?sweep=cluster.eps_m&n=5"],
-                capture_output=True, check=False, timeout=120,
             )  # fmt: skip
+            try:
+                browser.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                pass
+            finally:
+                _stop(browser)  # its helpers too, also when the shot timed out
             if not png.exists():
                 continue
             img = (matplotlib.image.imread(png)[..., :3] * 255).astype(np.uint8)
@@ -59,13 +110,14 @@ def main() -> int:
             print(f"visit {k}: {colours} colours", flush=True)
             if colours > best_colours:
                 best, best_colours = png, colours
+        if best is not None:
+            shutil.copy(best, OUT)
     finally:
-        server.kill()
-        server.wait()
+        _stop(server)
+        shutil.rmtree(tmp, ignore_errors=True)
     if best is None:
         print("no screenshot was taken", file=sys.stderr)
         return 1
-    shutil.copy(best, OUT)
     print(f"wrote {OUT} ({best_colours} colours)")
     return 0
 

@@ -3,17 +3,48 @@ Debian's chromium (software WebGL) against ``semanticflow view SCENE --checkpoin
 --compare B``, after a click on the *B − A* button.
 
     .venv/bin/python scripts/viewer_ab_screenshot.py SCENE A.pt B.pt OUT.png [--frame I]
+
+The viewer listens on loopback only (``--bind 127.0.0.1``); it runs in a session of its
+own and is stopped with its group at the end (terminated, waited for, killed when it
+lingers), also when a step fails or the script gets Ctrl-C or SIGTERM. Playwright
+closes the browser it launched.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import socket
 import subprocess
 import sys
 import time
 import urllib.request
 from pathlib import Path
+
+
+def _stop(proc: subprocess.Popen, wait_s: float = 30) -> None:
+    """SIGTERM to the process's whole group, wait, SIGKILL to what is left."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    try:  # children left behind by a leader that is gone
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    if proc.poll() is None:
+        proc.wait()
+
+
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt  # so the finally below stops the viewer
 
 
 def main() -> int:
@@ -30,17 +61,26 @@ def main() -> int:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     cmd = [sys.executable, "-m", "workbench.cli", "view", str(args.scene), "--checkpoint",
-           str(args.a), "--compare", str(args.b), "--frame", str(args.frame), "--port",
-           str(port)]  # fmt: skip
-    server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+           str(args.a), "--compare", str(args.b), "--frame", str(args.frame), "--bind",
+           "127.0.0.1", "--port", str(port)]  # fmt: skip
+    signal.signal(signal.SIGTERM, _terminate)
+    server = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     url = f"http://127.0.0.1:{port}/"
     try:
         for _ in range(600):
+            if server.poll() is not None:
+                print(f"the viewer exited ({server.returncode})", file=sys.stderr)
+                return 1
             try:
                 urllib.request.urlopen(url, timeout=2).close()
                 break
             except OSError:
                 time.sleep(0.5)
+        else:
+            print(f"the viewer did not answer at {url}", file=sys.stderr)
+            return 1
         with sync_playwright() as pw:
             browser = pw.chromium.launch(
                 executable_path="/usr/bin/chromium",
@@ -58,8 +98,7 @@ def main() -> int:
             page.screenshot(path=str(args.out))
             browser.close()
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        _stop(server)
     print(f"wrote {args.out}")
     return 0
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
+from ..ports import add_bind_arg, bind_of
 from .common import add_drop_invalid
 
 
@@ -34,21 +35,52 @@ def register(sub) -> None:
         help="frames each side the coarse stage sees when it labels on the fly "
         "(default %(default)s)",
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default %(default)s)")
+    add_bind_arg(p, "listen on")
     p.add_argument("--port", type=int, default=8080, help="port to listen on (default %(default)s)")
     add_drop_invalid(p)
     p.set_defaults(func=run)
 
 
+def check_input_files(scenes=(), checkpoints=(), labels=()) -> None:
+    """Refuse a missing input file in a blink: before torch, viser or streamlit is
+    imported (seconds), not after, in the words of the readers that would refuse it
+    later. None entries are skipped."""
+    for path in checkpoints:
+        if path is None:
+            continue
+        if path.is_dir():
+            inside = "; best.pt is in it" if (path / "best.pt").is_file() else ""
+            raise InputError(path, f"a folder, not a checkpoint file (a .pt){inside}")
+        if not path.is_file():
+            raise InputError(path, "no such checkpoint")
+    for path in scenes:
+        if path is None:
+            continue
+        if not path.exists():
+            raise InputError(path, "no such file")
+        if not path.is_file():
+            raise InputError(path, "not a file")
+    for path in labels:
+        if path is None:
+            continue
+        if path.is_dir():
+            raise InputError(path, "a folder, not a label file (SCENE.labels.h5)")
+        if not path.is_file():
+            raise InputError(path, "no such label file")
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..ports import check_port, warn_if_exposed
+
+    check_input_files([args.scene], [args.checkpoint, args.compare], [args.labels])
+    host, flag = bind_of(args)
+    warn_if_exposed(host, flag)
+    check_port(host, args.port, flag)  # before the slow loading, so a taken port fails fast
     from semanticflow_core.data import open_scene
 
-    from ..ports import check_port, warn_if_exposed
     from ..viewer.server import import_viser
 
     import_viser()
-    warn_if_exposed(args.host)
-    check_port(args.host, args.port)  # before the slow loading, so a taken port fails fast
     if args.context < 0:
         raise InputError("--context", f"must be >= 0, got {args.context}")
     scene = open_scene(args.scene, args.drop_invalid)
@@ -69,9 +101,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--preset", "only applies with --checkpoint")
     from ..viewer import ViewerApp
 
-    app = ViewerApp(scene, model, labels, args.frame, args.context, args.host, args.port,
+    app = ViewerApp(scene, model, labels, args.frame, args.context, host, args.port,
                     compare=compare)  # fmt: skip
-    url = f"http://{args.host}:{app.server.get_port()}"
+    url = f"http://{host}:{app.server.get_port()}"
     print(f"semanticflow view: serving {args.scene.name} at {url} (Ctrl-C to stop)", flush=True)
     # SIGTERM stops as Ctrl-C does (dufomap installs a handler that dumps a stack trace).
     signal.signal(signal.SIGTERM, _interrupt)
