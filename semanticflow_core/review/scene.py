@@ -11,19 +11,22 @@ is checked in it before any work, so a predictions file of another scene fails a
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..coarse.config import CoarseConfig
 from ..coarse.labels_file import LabelsFile
+from ..coarse.pipeline import FrameLabels
 from ..coarse.window import label_frames
+from ..data.frame import FramePair
 from ..data.scene import Scene
 from ..errors import InputError
 from ..eval.evaluate import open_predictions, read_prediction
 from .compare import compare_frame
-from .frame import review_inputs
+from .frame import ReviewFrame, review_inputs
 from .kinds import review_frame
 from .report import ReviewConfig, ReviewEntry, ReviewReport, rank
 
@@ -40,7 +43,28 @@ def frame_has_ground_truth(scene: Scene, i: int) -> bool:
     )
 
 
-def review_scene(
+@dataclass(frozen=True)
+class ReviewedFrame:
+    """One reviewed frame: what the detectors saw, its pair and labels, the model's flow
+    and ego motion (None without predictions), and its entries (not yet ranked)."""
+
+    inputs: ReviewFrame
+    pair: FramePair
+    labels: FrameLabels
+    flow: np.ndarray | None
+    ego: np.ndarray | None
+    entries: list[ReviewEntry]
+
+
+@dataclass(frozen=True)
+class ReviewSource:
+    """Where a review's labels came from (a file, or computed), and its frame stream."""
+
+    labels: str
+    frames: Iterator[ReviewedFrame]
+
+
+def reviewed_frames(
     scene: Scene,
     cfg: ReviewConfig | None = None,
     labels: LabelsFile | None = None,
@@ -51,13 +75,14 @@ def review_scene(
     progress: Callable[[int, int], None] | None = None,
     compare_path: str | Path | None = None,
     improved: bool = False,
-) -> ReviewReport:
-    """Review ``frames`` (default: all) of ``scene`` and rank the failures (module doc).
-    With ``compare_path`` (model B's predictions; ``pred_path`` is A's) it is the A/B
-    review of :mod:`.compare` instead: where B is worse than A (better, ``improved``).
+) -> ReviewSource:
+    """Review ``frames`` (default: all) of ``scene`` one at a time (module doc). With
+    ``compare_path`` (model B's predictions; ``pred_path`` is A's) the entries are the
+    A/B review's of :mod:`.compare`: where B is worse than A (better, ``improved``).
 
-    Raises :class:`InputError` when no wanted frame has a successor, when there is
-    neither ground truth nor ``pred_path``, or when a file does not fit the scene.
+    Every input is checked here, before the first frame: raises :class:`InputError` when
+    no wanted frame has a successor, when there is neither ground truth nor
+    ``pred_path``, or when a file does not fit the scene.
     """
     if compare_path is not None and pred_path is None:
         raise InputError("--compare", "needs --pred: A's predictions, to compare B's with")
@@ -82,36 +107,65 @@ def review_scene(
     else:
         stream = label_frames(scene, wanted[0], wanted[-1] + 1, coarse, context, None, progress)
         source = f"computed in memory (CoarseConfig {coarse.digest()}, context {context})"
-    wanted_set = set(wanted)
+
+    def run() -> Iterator[ReviewedFrame]:
+        wanted_set = set(wanted)
+        try:
+            for done, (i, lab) in enumerate(stream, start=1):
+                if i not in wanted_set:
+                    continue
+                pair = scene.pair(i)
+                f0 = pair.frame0
+                flow = label = ego = None
+                if pred is not None:
+                    flow, label, _ = read_prediction(
+                        pred, f0.timestamp_ns, f0.num_points, pred_path, i
+                    )
+                    g = pred[str(f0.timestamp_ns)]
+                    ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else None
+                x = review_inputs(i, pair, lab, flow, label, ego)
+                if pred_b is None:
+                    entries = review_frame(x, cfg)
+                else:
+                    n_pts = f0.num_points
+                    flow_b, _, _ = read_prediction(pred_b, f0.timestamp_ns, n_pts, compare_path, i)
+                    gt = f0.flow if x.has_gt else None
+                    entries = compare_frame(x, flow, flow_b, gt, cfg, improved)
+                yield ReviewedFrame(x, pair, lab, flow, ego, entries)
+                if progress and labels is not None:
+                    progress(done, len(wanted))
+        finally:
+            for f in (pred, pred_b):
+                if f is not None:
+                    f.close()
+
+    return ReviewSource(source, run())
+
+
+def review_scene(
+    scene: Scene,
+    cfg: ReviewConfig | None = None,
+    labels: LabelsFile | None = None,
+    pred_path: str | Path | None = None,
+    frames: range | None = None,
+    coarse: CoarseConfig | None = None,
+    context: int = 3,
+    progress: Callable[[int, int], None] | None = None,
+    compare_path: str | Path | None = None,
+    improved: bool = False,
+) -> ReviewReport:
+    """Review ``frames`` (default: all) of ``scene`` and rank the failures (module doc;
+    the arguments and errors are :func:`reviewed_frames`')."""
+    cfg = cfg or ReviewConfig()
+    src = reviewed_frames(scene, cfg, labels, pred_path, frames, coarse, context, progress,
+                          compare_path, improved)  # fmt: skip
     entries: list[ReviewEntry] = []
     reviewed: list[tuple[int, int, bool]] = []
-    try:
-        for done, (i, lab) in enumerate(stream, start=1):
-            if i not in wanted_set:
-                continue
-            pair = scene.pair(i)
-            f0 = pair.frame0
-            flow = label = ego = None
-            if pred is not None:
-                flow, label, _ = read_prediction(pred, f0.timestamp_ns, f0.num_points, pred_path, i)
-                g = pred[str(f0.timestamp_ns)]
-                ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else None
-            x = review_inputs(i, pair, lab, flow, label, ego)
-            if pred_b is None:
-                entries += review_frame(x, cfg)
-            else:
-                n = f0.num_points
-                flow_b, _, _ = read_prediction(pred_b, f0.timestamp_ns, n, compare_path, i)
-                gt = f0.flow if x.has_gt else None
-                entries += compare_frame(x, flow, flow_b, gt, cfg, improved)
-            reviewed.append((i, f0.timestamp_ns, x.has_gt))
-            if progress and labels is not None:
-                progress(done, len(wanted))
-    finally:
-        for f in (pred, pred_b):
-            if f is not None:
-                f.close()
+    for r in src.frames:
+        entries += r.entries
+        reviewed.append((r.inputs.index, r.inputs.timestamp_ns, r.inputs.has_gt))
     return rank(
-        entries, reviewed, str(scene.path), source, None if pred_path is None else str(pred_path),
-        cfg, None if compare_path is None else str(compare_path),
+        entries, reviewed, str(scene.path), src.labels,
+        None if pred_path is None else str(pred_path), cfg,
+        None if compare_path is None else str(compare_path),
     )  # fmt: skip

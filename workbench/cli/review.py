@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from semanticflow_core.errors import InputError
 
 from .common import Bar, add_drop_invalid
+from .review_dataset import add_dataset_flags
 
 if TYPE_CHECKING:
     from semanticflow_core.coarse.labels_file import LabelsFile
@@ -27,7 +28,14 @@ def register(sub) -> None:
     p = sub.add_parser(
         "review", help="rank the frames and clusters where the pseudo-labels or predictions fail"
     )
-    p.add_argument("scene", type=Path, help="the scene file (.h5)")
+    p.add_argument(
+        "scene",
+        type=Path,
+        nargs="*",
+        metavar="SCENE|DIR",
+        help="the scene file (.h5), or folders of scenes (a dataset: one review as tracks, "
+        "with triage; docs/review.md)",
+    )
     p.add_argument(
         "--labels",
         type=Path,
@@ -51,7 +59,8 @@ def register(sub) -> None:
     )
     p.add_argument("--json", type=Path, help="write the whole report as JSON here")
     add_drop_invalid(p)
-    p.set_defaults(func=run, outputs=("json",))
+    add_dataset_flags(p)
+    p.set_defaults(func=run, outputs=("json", "export", "plot"))
 
 
 def resolve_labels(scene_path: Path, given: Path | None, scene) -> LabelsFile | None:
@@ -77,6 +86,47 @@ def pred_checkpoint(pred: Path | str | None) -> str | None:
     except OSError:
         return None
     return None if ck is None else str(ck.decode() if isinstance(ck, bytes) else ck)
+
+
+def predictions_scene(pred: Path | str) -> str | None:
+    """The scene file name a predictions file was made of (``infer`` records it as the
+    ``scene`` attribute), or None when it records none or is no predictions file."""
+    import h5py
+
+    try:
+        with h5py.File(pred, "r") as f:
+            kind, scene = f.attrs.get("kind"), f.attrs.get("scene")
+    except OSError:
+        return None
+    kind = kind.decode() if isinstance(kind, bytes) else kind
+    scene = scene.decode() if isinstance(scene, bytes) else scene
+    if kind != "semanticflow-predictions" or not isinstance(scene, str) or not scene:
+        return None
+    return scene
+
+
+def check_predictions_scene(pred: Path | str | None, scene, wanted) -> None:
+    """Refuse the predictions of another scene, naming both: the file records the scene
+    it was made of and its frames do not fit ``scene``'s ``wanted`` frames (a renamed
+    scene whose frames still fit passes). A missing or unreadable file is left to the
+    reader to report."""
+    if pred is None or not Path(pred).is_file():
+        return
+    made_of = predictions_scene(pred)
+    if made_of is None or made_of == scene.path.name:
+        return
+    import h5py
+
+    with h5py.File(pred, "r") as f:
+        for i in wanted:
+            if i + 1 >= len(scene):
+                continue  # the last frame has no pair, so no prediction
+            g = f.get(str(scene.timestamps[i]))
+            fits = isinstance(g, h5py.Group) and "label" in g
+            if not fits or g["label"].shape != (scene.file_points(i),):
+                raise InputError(
+                    None, f"{pred} is the prediction of {made_of}, not of {scene.path.name}"
+                )
 
 
 def _inputs(
@@ -158,6 +208,11 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.review.report import ReviewConfig
     from semanticflow_core.review.scene import review_scene
 
+    from .review_dataset import is_dataset_run, run_dataset
+
+    if is_dataset_run(args):
+        return run_dataset(args)
+    args.scene = args.scene[0]
     if args.top < 1:
         raise InputError("--top", f"must be at least 1, got {args.top}")
     if args.improved and args.compare is None:
@@ -166,6 +221,8 @@ def run(args: argparse.Namespace) -> int:
     with open_scene(args.scene, args.drop_invalid) as scene:
         labels = resolve_labels(args.scene, args.labels, scene)
         frames = parse_frames(args.frames, len(scene))
+        for pred in (args.pred, args.compare):
+            check_predictions_scene(pred, scene, frames)
         bar = Bar(f"review {args.scene.name}")
         try:
             rep = review_scene(

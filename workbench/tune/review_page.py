@@ -2,7 +2,9 @@
 
 The scene comes from the tune app's ``--data`` folder when that app is there (else a
 path typed in, or ``st.session_state['review_scene_path']``); labels default to the
-scene's sidecar, else the coarse stage runs in memory. The report (cached per files,
+scene's sidecar, else the coarse stage runs in memory; the predictions file is picked
+from the ``*.pred.h5`` files beside the scene (``SCENE.pred.h5``, when there is one, by
+default) or typed in. The report (cached per files,
 mtimes, frames and thresholds) shows as a ranked table; the drill-down gives an entry's
 reason, a top-down plot of its frame with the entry's points highlighted, the commands
 that open the frame in Rerun and Viser, and a button that writes the frame's Rerun
@@ -25,9 +27,16 @@ from semanticflow_core.config import field_specs
 from semanticflow_core.errors import InputError
 from semanticflow_core.review.report import ReviewConfig, ReviewEntry, ReviewReport
 from workbench import palette
-from workbench.cli.review import entry_checkpoint, log_args, open_commands, pred_checkpoint
+from workbench.cli.review import (
+    check_predictions_scene,
+    entry_checkpoint,
+    log_args,
+    open_commands,
+    pred_checkpoint,
+)
 
 _MAX_BACKGROUND = 20000  # points drawn around an entry, so the browser stays quick
+_NO_PRED, _OTHER_PRED = "none", "another file…"
 
 
 @st.cache_data(show_spinner=False, max_entries=16)
@@ -43,6 +52,7 @@ def _report(
     with open_scene(scene) as s:
         lab = open_labels(labels, s) if labels else None
         rng = parse_frames(frames or None, len(s), "frames")
+        check_predictions_scene(pred, s, rng)
         return review_scene(s, ReviewConfig.from_dict(cfg), lab, pred, rng)
 
 
@@ -78,6 +88,16 @@ def _scene_choices() -> list[Path] | None:
         return None
 
 
+def _triage_folder(scene: str | Path | None) -> Path:
+    """The dataset the triage section shows: the given scene's folder, else the tune
+    app's ``--data`` folder (:mod:`.review_triage`)."""
+    if scene is not None:
+        return Path(scene).parent
+    from workbench.tune.tune_page import data_dir
+
+    return data_dir()
+
+
 def _pick_scene(scene: str | Path | None) -> Path | None:
     if scene is not None:
         return Path(scene)
@@ -92,6 +112,54 @@ def _pick_scene(scene: str | Path | None) -> Path | None:
         "scene file", value=st.session_state.get("review_scene_path", ""), key="review_path"
     )
     return Path(text) if text.strip() else None
+
+
+def default_pred_path(scene: Path) -> Path:
+    """Where the page looks for a scene's predictions first: ``SCENE.pred.h5`` beside it
+    (``semanticflow infer SCENE.h5 --checkpoint M.pt --out SCENE.pred.h5``)."""
+    return scene.with_name(f"{scene.stem}.pred.h5")
+
+
+def pred_choices(scene: Path) -> list[Path]:
+    """The predictions files beside ``scene`` (``*.pred.h5``), its own first."""
+    own = default_pred_path(scene)
+    found = sorted(p for p in scene.parent.glob("*.pred.h5") if p.is_file())
+    return sorted(found, key=lambda p: p != own)
+
+
+def _pick_pred(scene: Path) -> str | None:
+    """The predictions file to review: one of those beside the scene, none, or a path
+    typed in; ``SCENE.pred.h5`` is picked by default when it exists."""
+    sb = st.sidebar
+    found = pred_choices(scene)
+    options = [_NO_PRED, *(p.name for p in found), _OTHER_PRED]
+    own = default_pred_path(scene)
+    index = 1 if found and found[0] == own else 0
+    pick = sb.selectbox(
+        "predictions file",
+        options,
+        index=index,
+        key=f"review_pred_pick_{scene}",  # each scene its own default
+        help=f"the *.pred.h5 files beside the scene ({own.name} is picked by itself); make "
+        f"one with: semanticflow infer {scene.name} --checkpoint MODEL.pt --out {own.name}",
+    )
+    if pick == _NO_PRED:
+        return None
+    if pick == _OTHER_PRED:
+        text = sb.text_input("predictions file path", "", key="review_pred")
+        return text.strip() or None
+    return str(found[options.index(pick) - 1])
+
+
+def _no_gt_message(path: Path) -> str:
+    """What to do in the app when a scene without ground truth has no predictions."""
+    own = default_pred_path(path)
+    return (
+        f"{path.name} has no ground truth, so the review needs a model's predictions: pick "
+        f"a predictions file in the sidebar ('predictions file'; {own.name} beside the scene "
+        f"is picked by itself), or make one with `semanticflow infer {path} --checkpoint "
+        f"MODEL.pt --out {own}`"
+    )
 
 
 def _thresholds() -> dict:
@@ -233,6 +301,13 @@ def _drill_down(rep: ReviewReport, scene: Path, labels: str | None) -> None:
 
 def render(scene: str | Path | None = None) -> None:
     st.title("Review the label failures")
+    if st.sidebar.radio("review", ("one scene", "dataset triage"), key="review_mode") != (
+        "one scene"
+    ):
+        from workbench.tune.review_triage import render_triage
+
+        render_triage(_triage_folder(scene))
+        return
     path = _pick_scene(scene)
     if path is None:
         st.info("pick a scene file to review")
@@ -250,7 +325,7 @@ def render(scene: str | Path | None = None) -> None:
         key="review_labels",
         help="empty: the coarse stage runs in memory",
     )
-    pred = sb.text_input("predictions file (optional)", "", key="review_pred")
+    pred = _pick_pred(path)
     frames = sb.text_input("frames (A:B, empty = all)", "", key="review_frames")
     values = _thresholds()
     try:
@@ -258,13 +333,15 @@ def render(scene: str | Path | None = None) -> None:
     except InputError as e:
         st.error(f"These thresholds make no sense: {e}")
         return
-    labels, pred = labels.strip() or None, pred.strip() or None
+    labels = labels.strip() or None
     mtimes = (_mtime(str(path)), _mtime(labels), _mtime(pred))
     try:
         with st.spinner(f"reviewing {path.name}" + ("" if labels else " (labelling in memory)")):
             rep = _report(str(path), mtimes, labels, pred, frames.strip(), cfg.to_dict())
     except InputError as e:
-        st.error(str(e))
+        from semanticflow_core.review.scene import NEEDS_GT_OR_PRED
+
+        st.error(_no_gt_message(path) if e.problem == NEEDS_GT_OR_PRED else str(e))
         return
     with_gt = sum(f.ground_truth for f in rep.frames)
     st.caption(
