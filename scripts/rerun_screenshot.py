@@ -19,10 +19,7 @@ from __future__ import annotations
 import argparse
 import functools
 import http.server
-import os
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,11 +27,7 @@ import threading
 import time
 from pathlib import Path
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from _procs import free_port, start, stop, stop_on_sigterm
 
 
 class _Cors(http.server.SimpleHTTPRequestHandler):
@@ -44,29 +37,6 @@ class _Cors(http.server.SimpleHTTPRequestHandler):
 
     def log_message(self, *args) -> None:
         pass
-
-
-def _start(argv: list[str], **kw) -> subprocess.Popen:
-    """A process in a new session: its group holds every child it starts."""
-    return subprocess.Popen(argv, start_new_session=True, **kw)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """SIGTERM to the process's whole group, SIGKILL to what is left after 10 s."""
-    for sig, wait in ((signal.SIGTERM, 10), (signal.SIGKILL, 5)):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            return
-        try:
-            proc.wait(timeout=wait)
-        except subprocess.TimeoutExpired:
-            continue
-        try:  # the leader is gone; its children may not be
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            return
-        time.sleep(0.5)
 
 
 def _rerun_binary() -> Path:
@@ -79,10 +49,6 @@ def _rerun_binary() -> Path:
         if exe.is_file():
             return exe
     return Path(sys.executable).with_name("rerun")
-
-
-def _terminate(signum, frame) -> None:
-    raise KeyboardInterrupt  # so the finally below stops every process
 
 
 def main() -> int:
@@ -107,17 +73,17 @@ def main() -> int:
     threading.Thread(target=server.serve_forever, daemon=True).start()
     procs = []
     profile = tempfile.mkdtemp()  # Chromium's profile, removed at the end
-    signal.signal(signal.SIGTERM, _terminate)
+    stop_on_sigterm()
     try:
-        procs.append(_start(["Xvfb", display, "-screen", "0", f"{w}x{h}x24"]))
-        procs.append(_start(
+        procs.append(start(["Xvfb", display, "-screen", "0", f"{w}x{h}x24"]))
+        procs.append(start(
             [str(rerun), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
              "--port", str(free_port())],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         ))  # fmt: skip
         time.sleep(4)
         url = f"http://127.0.0.1:{web}/?url=http://127.0.0.1:{files}/{args.rrd.name}"
-        procs.append(_start(
+        procs.append(start(
             ["chromium", "--no-sandbox", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
              f"--user-data-dir={profile}", f"--window-size={w},{h}", "--window-position=0,0",
@@ -131,7 +97,7 @@ def main() -> int:
         )
     finally:
         for p in reversed(procs):
-            _stop(p)
+            stop(p)
         server.shutdown()
         shutil.rmtree(profile, ignore_errors=True)
     print(f"wrote {args.out}")

@@ -12,10 +12,7 @@ fails or the script gets Ctrl-C or SIGTERM.
 
 from __future__ import annotations
 
-import os
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -25,50 +22,18 @@ from pathlib import Path
 
 import matplotlib.image
 import numpy as np
+from _procs import free_port, start, stop, stop_on_sigterm
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "docs" / "tune.png"
 
 
-def _start(argv: list[str]) -> subprocess.Popen:
-    """A process in a new session: its group holds every child it starts."""
-    return subprocess.Popen(
-        argv, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-
-
-def _stop(proc: subprocess.Popen, wait_s: float = 10) -> None:
-    """SIGTERM to the process's whole group, wait, SIGKILL to what is left."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(timeout=wait_s)
-        except subprocess.TimeoutExpired:
-            continue
-        time.sleep(0.5)  # the leader is gone; its children get the SIGKILL if they linger
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    if proc.poll() is None:
-        proc.wait()
-
-
-def _terminate(signum, frame) -> None:
-    raise KeyboardInterrupt  # so the finally below stops every process
-
-
 def main() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     cmd = [sys.executable, "-m", "workbench.cli", "tune", "--data", str(REPO / "sample_logs"),
            "--bind", "127.0.0.1", "--port", str(port)]  # fmt: skip
-    signal.signal(signal.SIGTERM, _terminate)
-    server = _start(cmd)
+    stop_on_sigterm()
+    server = start(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     base = f"http://127.0.0.1:{port}/"
     best, best_colours = None, 0
     tmp = Path(tempfile.mkdtemp())
@@ -89,7 +54,7 @@ def main() -> int:
                 time.sleep(0.5)
         for k in range(14):
             png = tmp / f"shot{k}.png"
-            browser = _start(
+            browser = start(
                 ["/usr/bin/chromium", "--headless", "--no-sandbox", "--disable-gpu",
                  "--disable-quic", "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync",
@@ -102,7 +67,7 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 pass
             finally:
-                _stop(browser)  # its helpers too, also when the shot timed out
+                stop(browser)  # its helpers too, also when the shot timed out
             if not png.exists():
                 continue
             img = (matplotlib.image.imread(png)[..., :3] * 255).astype(np.uint8)
@@ -113,7 +78,7 @@ def main() -> int:
         if best is not None:
             shutil.copy(best, OUT)
     finally:
-        _stop(server)
+        stop(server)
         shutil.rmtree(tmp, ignore_errors=True)
     if best is None:
         print("no screenshot was taken", file=sys.stderr)

@@ -13,38 +13,13 @@ closes the browser it launched.
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import socket
 import subprocess
 import sys
 import time
 import urllib.request
 from pathlib import Path
 
-
-def _stop(proc: subprocess.Popen, wait_s: float = 30) -> None:
-    """SIGTERM to the process's whole group, wait, SIGKILL to what is left."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(timeout=wait_s)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    try:  # children left behind by a leader that is gone
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    if proc.poll() is None:
-        proc.wait()
-
-
-def _terminate(signum, frame) -> None:
-    raise KeyboardInterrupt  # so the finally below stops the viewer
+from _procs import free_port, start, stop, stop_on_sigterm
 
 
 def main() -> int:
@@ -57,16 +32,12 @@ def main() -> int:
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     cmd = [sys.executable, "-m", "workbench.cli", "view", str(args.scene), "--checkpoint",
            str(args.a), "--compare", str(args.b), "--frame", str(args.frame), "--bind",
            "127.0.0.1", "--port", str(port)]  # fmt: skip
-    signal.signal(signal.SIGTERM, _terminate)
-    server = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
-    )
+    stop_on_sigterm()
+    server = start(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}/"
     try:
         for _ in range(600):
@@ -98,7 +69,7 @@ def main() -> int:
             page.screenshot(path=str(args.out))
             browser.close()
     finally:
-        _stop(server)
+        stop(server, 30)
     print(f"wrote {args.out}")
     return 0
 
