@@ -1,8 +1,11 @@
-"""Scene reading: pairs/s through the Dataset over a 150-frame scene, and the peak
-memory of reading one pair (which should be near one pair's size, not the scene's).
+"""Scene reading: pairs/s through the Dataset over a 150-frame scene, the peak memory of
+reading one pair (which should be near one pair's size, not the scene's), and the cost of
+the label sidecar's content fingerprint.
 
 Baseline in the same run: plain h5py reading the same datasets of the same two groups,
-with no validation and no typed containers. The ratio is our reader's overhead.
+with no validation and no typed containers. The ratio is our reader's overhead. The
+fingerprint (a hash of every frame's arrays) is compared with reading every frame, which
+`label` does anyway, and with the old metadata-only fingerprint (timestamps and counts).
 """
 
 from __future__ import annotations
@@ -63,6 +66,8 @@ def main() -> None:
             ],
         )
 
+        fingerprint_table(path)
+
         s = open_scene(path)
         mid = s.num_pairs // 2
         tracemalloc.start()
@@ -91,6 +96,47 @@ def main() -> None:
                 ["the whole scene's arrays", scene_bytes / 1e6, scene_bytes / pair_bytes],
             ],
         )
+
+
+def fingerprint_table(path: Path) -> None:
+    import hashlib
+
+    from semanticflow_core.coarse.labels_file import scene_fingerprint
+
+    def read_all() -> None:
+        with open_scene(path) as scene:
+            for i in range(len(scene)):
+                scene.frame(i)
+
+    def metadata() -> str:  # the fingerprint before content hashes
+        with open_scene(path) as scene:
+            h = hashlib.sha256()
+            for i, ts in enumerate(scene.timestamps):
+                h.update(f"{ts}:{scene.file_points(i)};".encode())
+            return h.hexdigest()[:16]
+
+    def content() -> str:
+        with open_scene(path) as scene:
+            return scene_fingerprint(scene)
+
+    def both() -> None:  # what a labelling pass pays: the read, then the kept hashes
+        with open_scene(path) as scene:
+            for i in range(len(scene)):
+                scene.frame(i)
+            scene_fingerprint(scene)
+
+    t_read, t_meta = best_of(read_all, repeat=2), best_of(metadata, repeat=3)
+    t_content, t_both = best_of(content, repeat=2), best_of(both, repeat=2)
+    table(
+        f"The label sidecar's scene fingerprint ({FRAMES} frames)",
+        ["what", "s", "ratio to reading every frame"],
+        [
+            ["read every frame (baseline)", t_read, 1.0],
+            ["metadata fingerprint (before)", t_meta, t_meta / t_read],
+            ["content fingerprint, cold (an up-to-date check)", t_content, t_content / t_read],
+            ["read every frame, then fingerprint (a labelling pass)", t_both, t_both / t_read],
+        ],
+    )
 
 
 if __name__ == "__main__":
