@@ -201,6 +201,38 @@ class EgoConfig(Config):
         lo=1,
         hi=100,
     )
+    engine: str = param(
+        "small_gicp",
+        "'small_gicp': the coarse levels by small_gicp's GICP, the finest by our "
+        "point-to-plane ICP with its Tukey kernel (as accurate as 'own', ICP 1.6-1.8x "
+        "faster on real sweeps, docs/coarse.md); 'own': every level ours (coarse/icp.py)",
+        choices=("small_gicp", "own"),
+    )
+    gicp_voxel_m: float = param(
+        0.5,
+        "engine 'small_gicp': the voxel of its GICP step, before our finest level (m)",
+        lo=0.05,
+        hi=5.0,
+        step=0.05,
+    )
+    threads: int = param(
+        1,
+        "threads for small_gicp and for the finest level's KD-tree queries. The labels are "
+        "bit-identical from run to run with 1; with more, small_gicp's sums come in thread "
+        "order and the ego motion can differ in its last bits (docs/coarse.md)",
+        lo=1,
+        hi=64,
+    )
+    step_converged: float = param(
+        1e-4,
+        "our ICP's levels also end when a step turns by less than this (rad) and moves by "
+        "less than this (m): the Tukey-weighted steps shrink by about a third an "
+        "iteration, and the last ones below 0.1 mm change nothing measurable (a sixth of "
+        "ICP's time, docs/coarse.md); 0 = only the fitness/RMSE rule of 'converged'",
+        lo=0.0,
+        hi=0.01,
+        step=1e-6,
+    )
     min_fitness: float = param(
         0.3,
         "below this inlier share ICP is rejected and the fallback used",

@@ -1,8 +1,14 @@
-"""Ego motion F_ego: coarse-to-fine point-to-plane ICP between the static points of t and
-t+1 (ground included), with a Tukey robust kernel, initialised from the poses when the
-scene has them (levels: :class:`EgoConfig`). open3d downsamples and estimates the
-normals; the ICP iterations are :mod:`.icp`'s, which give the same transform on every
-run (open3d's own differ in the last bits from run to run).
+"""Ego motion F_ego: coarse-to-fine registration of the static points of t onto t+1's
+(ground included), initialised from the poses when the scene has them (:class:`EgoConfig`).
+
+``engine = 'small_gicp'`` (default): small_gicp's GICP at ``gicp_voxel_m`` does the
+coarse work, then our finest point-to-plane level with its Tukey kernel sets the
+accuracy. small_gicp alone misses 2 cm on KITTI and is 5x less accurate on the simulator
+(it has no robust kernel); with our level after it, it is as accurate as ``'own'``
+(our levels only) and takes 0.55-0.65 of its time (docs/coarse.md). Our levels: open3d
+downsamples and estimates the normals; the iterations are :mod:`.icp`'s. Both engines
+give the same transform on every run with ``threads = 1`` (open3d's own ICP differs in
+the last bits from run to run; small_gicp's sums come in thread order with more threads).
 
 Two choices keep ICP from aligning the sensor's rings instead of the surfaces: only points
 within ``max_range_m`` take part, and only target points whose neighbourhood is a surface
@@ -28,6 +34,9 @@ import open3d as o3d
 from ..trace import Trace
 from .config import EgoConfig
 from .icp import point_to_plane_icp
+
+# small_gicp's covariances: this many nearest neighbours per point.
+_GICP_NEIGHBOURS = 20
 
 
 @dataclass(frozen=True)
@@ -65,6 +74,56 @@ def _cloud(points: np.ndarray, voxel: float) -> o3d.geometry.PointCloud:
     return pc.voxel_down_sample(voxel)
 
 
+def _own_level(src: np.ndarray, dst: np.ndarray, T: np.ndarray, cfg: EgoConfig, level: int):
+    """One level of our point-to-plane ICP: (result, source points, target cloud)."""
+    coarse = cfg.levels - 1 - level
+    voxel = cfg.voxel_m * 2.2**coarse
+    # The finest level moves every k-th point only: its voxels are about as small as the
+    # gaps between points, so the source's share counts there alone.
+    s = np.asarray(_cloud(src if coarse else src[:: cfg.source_every], voxel).points)
+    d = _cloud(dst, voxel)
+    # Normals need a radius wider than the gap between LiDAR rings, whatever the voxel.
+    near = o3d.geometry.KDTreeSearchParamHybrid(radius=max(0.8, 3 * voxel), max_nn=30)
+    d.estimate_covariances(near)
+    d.estimate_normals(near)  # from the covariances just estimated
+    d = _planar(d, cfg.min_planarity)
+    res = point_to_plane_icp(
+        s,
+        np.asarray(d.points),
+        np.asarray(d.normals),
+        T,
+        cfg.max_corr_m / 2.2**level,
+        cfg.kernel_m * 3.0**coarse,
+        cfg.iterations,
+        cfg.converged,
+        cfg.step_converged,
+        cfg.threads,
+    )
+    return res, s, d
+
+
+def _small_gicp(src: np.ndarray, dst: np.ndarray, T: np.ndarray, cfg: EgoConfig) -> np.ndarray:
+    """small_gicp's GICP at ``gicp_voxel_m``, correspondences within ``max_corr_m``, each
+    point's covariance from its ``_GICP_NEIGHBOURS`` nearest. It has no robust kernel, so
+    the finest level, which sets the accuracy, stays ours (docs/coarse.md)."""
+    import small_gicp
+
+    src, dst = src.astype(np.float64), dst.astype(np.float64)
+    d, tree = small_gicp.preprocess_points(dst, cfg.gicp_voxel_m, _GICP_NEIGHBOURS, cfg.threads)
+    s, _ = small_gicp.preprocess_points(src, cfg.gicp_voxel_m, _GICP_NEIGHBOURS, cfg.threads)
+    res = small_gicp.align(
+        d,
+        s,
+        tree,
+        T,
+        registration_type="GICP",
+        max_correspondence_distance=cfg.max_corr_m,
+        num_threads=cfg.threads,
+        max_iterations=cfg.iterations,
+    )
+    return np.asarray(res.T_target_source)
+
+
 def icp_ego_motion(
     src: np.ndarray,
     dst: np.ndarray,
@@ -91,32 +150,17 @@ def icp_ego_motion(
         reason = f"too few static points ({len(src)}, {len(dst)})"
     else:
         T = seed
-        for level in range(cfg.levels):
-            coarse = cfg.levels - 1 - level
-            voxel = cfg.voxel_m * 2.2**coarse
-            # The finest level moves every k-th point only: its voxels are about as small
-            # as the gaps between points, so the source's share counts there alone.
-            s = _cloud(src if coarse else src[:: cfg.source_every], voxel)
-            d = _cloud(dst, voxel)
-            # Normals need a radius wider than the gap between LiDAR rings, whatever the voxel.
-            near = o3d.geometry.KDTreeSearchParamHybrid(radius=max(0.8, 3 * voxel), max_nn=30)
-            d.estimate_covariances(near)
-            d.estimate_normals(near)  # from the covariances just estimated
-            d = _planar(d, cfg.min_planarity)
-            res = point_to_plane_icp(
-                np.asarray(s.points),
-                np.asarray(d.points),
-                np.asarray(d.normals),
-                T,
-                cfg.max_corr_m / 2.2**level,
-                cfg.kernel_m * 3.0**coarse,
-                cfg.iterations,
-                cfg.converged,
-            )
+        own_from = 0  # the first of our levels
+        if cfg.engine == "small_gicp":  # small_gicp's GICP, then our finest level
+            coarse = _small_gicp(src, dst, T, cfg)
+            T = coarse if np.isfinite(coarse).all() else T  # a degenerate GICP keeps the seed
+            own_from = cfg.levels - 1
+        for level in range(own_from, cfg.levels):
+            res, s, d = _own_level(src, dst, T, cfg, level)
             T = res.transform
         if trace is not None:
             corr = res.pairs
-            sp = np.asarray(s.points)[corr[:, 0]] if len(corr) else np.zeros((0, 3))
+            sp = s[corr[:, 0]] if len(corr) else np.zeros((0, 3))
             dp = np.asarray(d.points)[corr[:, 1]] if len(corr) else np.zeros((0, 3))
             normals = np.asarray(d.normals)[corr[:, 1]] if len(corr) else np.zeros((0, 3))
             moved = sp @ T[:3, :3].T + T[:3, 3]

@@ -44,8 +44,9 @@ class IcpResult:
     pairs: np.ndarray
 
 
-def _match(tree: cKDTree, moved: np.ndarray, max_corr: float):
-    dist, j = tree.query(moved, distance_upper_bound=max_corr)
+def _match(tree: cKDTree, moved: np.ndarray, max_corr: float, workers: int = 1):
+    # scipy splits the queries between workers by point: the answers do not depend on it.
+    dist, j = tree.query(moved, distance_upper_bound=max_corr, workers=workers)
     ok = np.isfinite(dist)
     i = np.flatnonzero(ok)
     d = dist[ok]
@@ -63,14 +64,19 @@ def point_to_plane_icp(
     kernel: float,
     iterations: int,
     converged: float,
+    step_converged: float = 0.0,
+    workers: int = 1,
 ) -> IcpResult:
-    """Register ``src`` (N, 3) onto ``dst`` (M, 3) with target ``normals`` (M, 3)."""
+    """Register ``src`` (N, 3) onto ``dst`` (M, 3) with target ``normals`` (M, 3).
+
+    ``step_converged`` > 0 also ends the level when a step turns by less than that (rad)
+    and moves by less than that (m); ``workers`` threads answer the KD-tree queries."""
     src = np.asarray(src, np.float64)
     dst = np.asarray(dst, np.float64)
     tree = cKDTree(dst)
     T = np.array(init, np.float64)
     moved = src @ T[:3, :3].T + T[:3, 3]
-    i, j, fitness, rmse = _match(tree, moved, max_corr)
+    i, j, fitness, rmse = _match(tree, moved, max_corr, workers)
     for _ in range(iterations):
         if len(i) < 6:
             break
@@ -87,7 +93,9 @@ def point_to_plane_icp(
         T = make_se3(rot_zyx(x[2], x[1], x[0]), x[3:]) @ T  # open3d's ZYX step
         moved = src @ T[:3, :3].T + T[:3, 3]
         prev = (fitness, rmse)
-        i, j, fitness, rmse = _match(tree, moved, max_corr)
+        i, j, fitness, rmse = _match(tree, moved, max_corr, workers)
         if abs(prev[0] - fitness) < converged and abs(prev[1] - rmse) < converged:
+            break
+        if np.abs(x).max() < step_converged:
             break
     return IcpResult(T, fitness, rmse, np.stack([i, j], axis=1))

@@ -100,11 +100,16 @@ def label_scene(
     init: list[np.ndarray] = []
     poses: list[np.ndarray] = []
     pass1 = defaultdict(float)
+    # Each frame's ground mask, found here once for both passes (packed: N/8 bytes a
+    # frame, 2 MB for an AV2 log of 157 sweeps). A traced run finds it again in pass 2,
+    # so that the trace gets its records.
+    grounds: list[np.ndarray] = []
     prev: tuple[Frame, np.ndarray] | None = None
     for i in range(n):
         c = _Clock()
         f = scene.frame(i)
         g = ground_mask(f, cfg.ground)
+        grounds.append(np.packbits(g))
         c.lap("ground")
         if prev is not None:
             pf, pg = prev
@@ -132,9 +137,15 @@ def label_scene(
 
     # -- pass 2: ψ, clusters, consensus, final ICP --------------------------------------------
     window: dict[int, _Work] = {}  # frames t-1, t, t+1 around the one being finished
+
+    def ground(k: int, frame: Frame) -> np.ndarray:
+        if trace is not None:
+            return ground_mask(frame, cfg.ground, trace)
+        return np.unpackbits(grounds[k], count=frame.num_points).astype(bool)
+
     c = _Clock()  # frame 0's clock starts with its ground
     nxt = scene.frame(0)
-    g_nxt = ground_mask(nxt, cfg.ground, trace)
+    g_nxt = ground(0, nxt)
     c.lap("ground")
     for i in range(n):
         # Each frame's ground is found once here: as t+1 for the ratio test, then as t.
@@ -148,7 +159,7 @@ def label_scene(
         if i + 1 < n:
             nxt = scene.frame(i + 1)
             c.lap("ratio")
-            g_nxt = ground_mask(nxt, cfg.ground, trace)
+            g_nxt = ground(i + 1, nxt)
             c.lap("ground")
             # Against every point of t+1, ground included: a low static point whose
             # neighbours fell into t+1's ground mask is not dynamic (KITTI frame 0's

@@ -195,7 +195,8 @@ def test_icp_follows_the_surfaces_not_the_rings(tmp_path):
     pair, nxt = scene.pair(1), scene.frame(2)
     src = pair.frame0.points[pair.frame0.instance_id == 0]
     dst = nxt.points[nxt.instance_id == 0]
-    every = EgoConfig(max_range_m=1000.0, min_planarity=0.0, source_every=1)
+    # our own levels: small_gicp's first step already keeps off the rings (0.015°)
+    every = EgoConfig(max_range_m=1000.0, min_planarity=0.0, source_every=1, engine="own")
     _, r_old = ego_motion_error(
         icp_ego_motion(src, dst, every, init=pair.ego_motion).transform, pair.ego_motion
     )
