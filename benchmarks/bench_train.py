@@ -1,6 +1,8 @@
 """Training speed: seconds per step of ``tiny`` today against the code at a baseline
 commit (default 115b480, before the pair cache and the paper's losses), same data, same
-machine, same run.
+machine, same run; today's code also as the faster networks of ``--variants`` (model
+settings that change the network, off in the presets: their accuracy is measured in
+docs/experiments/2026-12-21-train-speed-cpu.md).
 
 Both versions train the ``tiny`` preset (2 pairs a step, every loss term) in their own
 process on the same simulated scenes, whose pseudo-labels are computed once beforehand
@@ -10,7 +12,7 @@ first ``--warmup`` steps are dropped), their ratio to the baseline, and for toda
 the one-off time to build the pair cache (:mod:`semanticflow_core.train.pair_cache`).
 
 Usage: python benchmarks/bench_train.py [--steps 30] [--warmup 5] [--rounds 3]
-       [--baseline 115b480]
+       [--baseline 115b480] [--threads N] [--variants pool_first,k2_pool_first]
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from semanticflow_core.train.config import PRESETS
 from semanticflow_core.train.loop import train
 data, out, steps = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3])
 cfg = dataclasses.replace(PRESETS["tiny"], steps=steps, checkpoint_every=10**6)
+cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **json.loads(sys.argv[4])))
 t0 = time.perf_counter()
 marks = {}
 def progress(step, total, logs):
@@ -50,16 +53,35 @@ print(json.dumps({"seconds": [ln["seconds"] for ln in lines],
 """
 
 
-def run_version(src: Path, data: Path, steps: int) -> dict:
+# Model settings of the variants (ModelConfig fields that change the network).
+VARIANTS = {
+    "pool_first": {"correlation_pool_first": True},
+    "k2": {"iterations": 2},
+    "k2_pool_first": {"iterations": 2, "correlation_pool_first": True},
+}
+
+
+def run_version(src: Path, data: Path, steps: int, model: dict, threads: int) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench_train_run_"))
     env = {**os.environ, "PYTHONPATH": str(src), "GLOG_minloglevel": "2"}
+    if threads:
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     try:
         res = subprocess.run(
-            [sys.executable, "-c", CHILD, str(data), str(out / "run"), str(steps)],
+            [
+                sys.executable,
+                "-c",
+                CHILD,
+                str(data),
+                str(out / "run"),
+                str(steps),
+                json.dumps(model),
+            ],
             env=env,
             cwd=out,  # not the repo: `python -c` puts the cwd first on sys.path
             capture_output=True,
             text=True,
+            errors="replace",
             check=True,
         )
     except subprocess.CalledProcessError as e:
@@ -75,7 +97,16 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--baseline", default="115b480")
     ap.add_argument("--scenes", type=int, default=4)
-    ap.add_argument("--rounds", type=int, default=3, help="alternations of the two versions")
+    ap.add_argument("--rounds", type=int, default=3, help="alternations of the versions")
+    ap.add_argument(
+        "--threads", type=int, default=0, help="torch threads in each run (0: torch's default)"
+    )
+    ap.add_argument(
+        "--variants",
+        default="k2_pool_first",
+        help=f"comma-separated faster networks of today's code to time too ({', '.join(VARIANTS)}; "
+        "empty: none)",
+    )
     args = ap.parse_args()
 
     from semanticflow_core.coarse.config import CoarseConfig
@@ -103,16 +134,18 @@ def main() -> None:
 
         # Alternate the versions over rounds: this machine's speed drifts by tens of
         # percent over minutes, and interleaving spreads the drift over both.
-        versions = ((f"baseline {args.baseline}", base_src), ("today", REPO))
-        secs = {name: [] for name, _ in versions}
-        setup = {name: [] for name, _ in versions}
+        versions = [(f"baseline {args.baseline}", base_src, {}), ("today", REPO, {})]
+        for v in filter(None, args.variants.split(",")):
+            versions.append((f"today, {v} ({_settings(VARIANTS[v])})", REPO, VARIANTS[v]))
+        secs = {name: [] for name, _, _ in versions}
+        setup = {name: [] for name, _, _ in versions}
         for _ in range(args.rounds):
-            for name, src in versions:
-                r = run_version(src, data, args.steps)
+            for name, src, model in versions:
+                r = run_version(src, data, args.steps, model, args.threads)
                 secs[name] += r["seconds"][args.warmup :]
                 setup[name].append(r["setup"])
         rows, base = [], None
-        for name, _ in versions:
+        for name, _, _ in versions:
             med = statistics.median(secs[name])
             base = base or med
             rows.append(
@@ -121,14 +154,23 @@ def main() -> None:
                     med,
                     statistics.mean(secs[name]),
                     f"{med / base:.3f}",
+                    f"{_spread(secs[name]):.2f}",
                     f"{statistics.median(setup[name]):.1f}",
                 ]
             )
         pairs = args.scenes * 7
         table(
             f"Training `tiny`, 2 pairs a step, {args.rounds} rounds of {args.steps} steps "
-            f"({args.warmup} dropped each), {pairs} pairs of {args.scenes} simulated scenes",
-            ["code", "s/step (median)", "s/step (mean)", "ratio", "setup before step 1 (s)"],
+            f"({args.warmup} dropped each), {pairs} pairs of {args.scenes} simulated scenes, "
+            f"{args.threads or torch_threads()} threads",
+            [
+                "code",
+                "s/step (median)",
+                "s/step (mean)",
+                "ratio",
+                "IQR / median",
+                "setup before step 1 (s)",
+            ],
             rows,
         )
         print(
@@ -141,6 +183,22 @@ def main() -> None:
             capture_output=True,
         )
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _settings(model: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in model.items())
+
+
+def _spread(xs: list[float]) -> float:
+    """Interquartile range over the median: the step-to-step noise of a version."""
+    q = statistics.quantiles(xs, n=4)
+    return (q[2] - q[0]) / statistics.median(xs)
+
+
+def torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
 
 
 if __name__ == "__main__":

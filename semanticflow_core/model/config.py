@@ -56,6 +56,12 @@ class ModelConfig(Config):
     correlation_dim: int = param(
         16, "channels of the features the cost volume correlates", lo=1, hi=256
     )
+    correlation_pool_first: bool = param(
+        False,
+        "pool the pillar maps to the cost volume's cells before its feature convolution φ, "
+        "not after: φ then runs on a quarter of the cells (a faster step, another network; "
+        "docs/experiments/2026-12-21-train-speed-cpu.md)",
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -22,8 +22,11 @@ from .encoder import conv_block
 
 
 class LocalCorrelation(nn.Module):
-    def __init__(self, in_ch: int, channels: int, radius: int, stride: int):
+    def __init__(
+        self, in_ch: int, channels: int, radius: int, stride: int, pool_first: bool = False
+    ):
         super().__init__()
+        self.pool_first = pool_first
         # the encoder's block, unpacked so the layers keep their flat indices
         self.phi = nn.Sequential(
             *conv_block(in_ch, channels),
@@ -46,17 +49,60 @@ class LocalCorrelation(nn.Module):
         (B, (2r+1)² + 2, H / stride, W / stride): the costs (row-major over (δy, δx)),
         then the soft-argmax (dx, dy), x along the maps' columns and y along their rows
         (as :func:`.voxel.pillar_index` lays them out)."""
-        a = F.avg_pool2d(self.phi(bev0), self.stride)
-        b = F.avg_pool2d(self.phi(bev1), self.stride)
-        r, (h, w) = self.radius, a.shape[-2:]
-        b = F.pad(b, (r, r, r, r))
-        scale = self.channels**-0.5
-        costs = [
-            (a * b[:, :, dy : dy + h, dx : dx + w]).sum(1) * scale
-            for dy in range(2 * r + 1)
-            for dx in range(2 * r + 1)
-        ]
-        corr = torch.stack(costs, dim=1)
+        # φ is shared and GroupNorm is per sample: one call over both frames' maps
+        both = torch.cat([bev0, bev1])
+        if self.pool_first:  # φ over the pooled cells (correlation_pool_first)
+            both = self.phi(F.avg_pool2d(both, self.stride))
+        else:
+            both = F.avg_pool2d(self.phi(both), self.stride)
+        a, b = both.split(len(bev0))
+        corr = local_costs(a, b, self.radius) * self.channels**-0.5
         weights = corr.softmax(dim=1)
         disp = torch.stack([(weights * o).sum(1) for o in self.offsets], dim=1)
         return torch.cat([corr, disp], dim=1)
+
+
+def local_costs(a: Tensor, b: Tensor, radius: int) -> Tensor:
+    """⟨a(x), b(x + d)⟩ over the channels for every d in the (2r+1)² window, b zero
+    outside its map: (B, C, H, W) twice -> (B, (2r+1)², H, W), row-major over (δy, δx).
+
+    The same sums as stacking ``(a * b_pad[..., dy:dy+H, dx:dx+W]).sum(1)`` over the
+    window (tests/core/model/test_speedups.py holds it to that, gradients too), with a
+    hand-written backward: autograd's would zero-fill and copy a padded map for each of
+    the (2r+1)² slices (81 for r = 4), half of the cost volume's time on a CPU."""
+    return _LocalCosts.apply(a, b, radius)
+
+
+class _LocalCosts(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, a: Tensor, b: Tensor, r: int) -> Tensor:
+        h, w = a.shape[-2:]
+        bp = F.pad(b, (r, r, r, r))
+        side = 2 * r + 1
+        out = a.new_empty((a.shape[0], side * side, h, w))
+        tmp = torch.empty_like(a)
+        for k in range(side * side):
+            dy, dx = divmod(k, side)
+            torch.mul(a, bp[:, :, dy : dy + h, dx : dx + w], out=tmp)
+            out[:, k] = tmp.sum(1)
+        ctx.save_for_backward(a, bp)
+        ctx.r = r
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: Tensor):
+        a, bp = ctx.saved_tensors
+        r, (h, w) = ctx.r, a.shape[-2:]
+        side = 2 * r + 1
+        ga = torch.zeros_like(a) if ctx.needs_input_grad[0] else None
+        gbp = torch.zeros_like(bp) if ctx.needs_input_grad[1] else None
+        for k in range(side * side):
+            dy, dx = divmod(k, side)
+            g = grad[:, k : k + 1]
+            if ga is not None:
+                ga.addcmul_(g, bp[:, :, dy : dy + h, dx : dx + w])
+            if gbp is not None:
+                gbp[:, :, dy : dy + h, dx : dx + w].addcmul_(g, a)
+        gb = None if gbp is None else gbp[:, :, r : r + h, r : r + w]
+        return ga, gb, None

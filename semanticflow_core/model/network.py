@@ -29,7 +29,8 @@ from torch.nn import functional as F
 from .config import ModelConfig
 from .correlation import LocalCorrelation
 from .encoder import BEVEncoder
-from .voxel import pillar_index, scatter_mean, voxel_ids
+from .gru import gru_cell, input_gates
+from .voxel import gather_rows, pillar_index, scatter_mean, voxel_ids
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,9 @@ class SemanticFlowNet(nn.Module):
         self.correlation = None
         extra = 0
         if cfg.correlation_radius:
-            self.correlation = LocalCorrelation(d, cfg.correlation_dim, cfg.correlation_radius, 2)
+            self.correlation = LocalCorrelation(
+                d, cfg.correlation_dim, cfg.correlation_radius, 2, cfg.correlation_pool_first
+            )
             extra = widths[1]
             # (2r+1)² costs squeezed to the level's width before they meet its features
             self.correlation_in = nn.Sequential(
@@ -138,11 +141,15 @@ class SemanticFlowNet(nn.Module):
         bev = torch.cat(
             [scatter_mean(f0, cell0, b * g * g), scatter_mean(f1, cell1, b * g * g)], dim=1
         )
-        bev = bev.view(b, g, g, 2 * d).permute(0, 3, 1, 2)
+        # (B, 2D, G, G) in the default layout: the channels-last strides of the view cost
+        # a layout change at every convolution that meets a default-layout input (the
+        # encoder ran 14 % slower on a CPU)
+        bev = bev.view(b, g, g, 2 * d).permute(0, 3, 1, 2).contiguous()
         extra = None
         if self.correlation is not None:
             extra = self.correlation_in(self.correlation(bev[:, :d], bev[:, d:]))
-        ctx = self.encoder(bev, extra).permute(0, 2, 3, 1).reshape(b * g * g, -1)
+        ctx = self.encoder(bev, extra)
+        ctx = ctx.permute(0, 2, 3, 1).reshape(b * g * g, ctx.shape[1])
 
         grid_pts = pc0
         if cfg.height_ref == "ground" and x.ground_z is not None:
@@ -151,12 +158,17 @@ class SemanticFlowNet(nn.Module):
         vox, n_vox = voxel_ids(grid_pts, x.batch0, cfg.voxel_m)
         first = torch.full((n_vox,), len(pc0), dtype=torch.long, device=pc0.device)
         first = first.scatter_reduce(0, vox, torch.arange(len(pc0), device=pc0.device), "amin")
-        h_v = self.to_voxel_state(ctx[cell0[first]])  # each voxel reads its pillar's context
+        pillar = cell0[first]  # each voxel reads its pillar's context
+        h_v = self.to_voxel_state(gather_rows(ctx, pillar))
         f_p = self.to_point_state(f0)
+        count = f_p.new_zeros(n_vox).index_add_(0, vox, f_p.new_ones(len(vox)))
         kept = []
         for _ in range(cfg.iterations):
-            h_v = self.gru_v(scatter_mean(f_p, vox, n_vox), h_v)
-            f_p = self.gru_p(h_v[vox], f_p)
+            # gru_v(mean, h_v) and gru_p(h_v[vox], f_p), the input projection of gru_p on
+            # the voxels before the gather (:mod:`.gru`)
+            mean = scatter_mean(f_p, vox, n_vox, count)
+            h_v = gru_cell(self.gru_v, input_gates(self.gru_v, mean), h_v)
+            f_p = gru_cell(self.gru_p, gather_rows(input_gates(self.gru_p, h_v), vox), f_p)
             if keep_iterations:
                 kept.append(f_p)
         residual, logits = self._heads(f0, f_p)

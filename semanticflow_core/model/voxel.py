@@ -6,10 +6,12 @@ import torch
 from torch import Tensor
 
 
-def scatter_mean(values: Tensor, index: Tensor, size: int) -> Tensor:
-    """Mean of ``values`` (N, D) per ``index`` (N,) into (size, D); empty slots are 0."""
+def scatter_mean(values: Tensor, index: Tensor, size: int, count: Tensor | None = None) -> Tensor:
+    """Mean of ``values`` (N, D) per ``index`` (N,) into (size, D); empty slots are 0.
+    ``count``: the points per slot, when known (the GRU loop's voxels, every iteration)."""
     out = values.new_zeros((size, values.shape[1])).index_add(0, index, values)
-    count = values.new_zeros(size).index_add(0, index, values.new_ones(len(index)))
+    if count is None:
+        count = values.new_zeros(size).index_add(0, index, values.new_ones(len(index)))
     return out / count.clamp(min=1)[:, None]
 
 
@@ -37,3 +39,28 @@ def pillar_index(
     centre = (ij.to(points.dtype) + 0.5) * voxel - range_m
     flat = batch * grid * grid + ij[:, 1] * grid + ij[:, 0]
     return flat, points[:, :2] - centre
+
+
+def gather_rows(values: Tensor, index: Tensor) -> Tensor:
+    """``values[index]`` (rows), whose backward is one ``index_add_``: autograd's own
+    (an ``index_put_`` with accumulation, or ``index_select``'s) runs, under
+    ``torch.use_deterministic_algorithms`` as training sets it, a path that expands the
+    index to every element and sorts or scatters it (~8 ms a call for 25k × 96 on a CPU,
+    against 3). The sum over the rows gathered from one is accumulated in index order
+    either way."""
+    return _GatherRows.apply(values, index)
+
+
+class _GatherRows(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, values: Tensor, index: Tensor) -> Tensor:
+        ctx.save_for_backward(index)
+        ctx.rows = values.shape[0]
+        return values.index_select(0, index)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: Tensor):
+        (index,) = ctx.saved_tensors
+        out = grad.new_zeros((ctx.rows, *grad.shape[1:]))
+        return out.index_add_(0, index, grad), None
