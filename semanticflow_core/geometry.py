@@ -66,9 +66,13 @@ def rot_zyx(yaw: float, pitch: float, roll: float) -> np.ndarray:
 
 
 def rotation_angle_deg(R: np.ndarray) -> float:
-    """Angle of a rotation matrix in degrees (geodesic distance to identity)."""
-    c = (np.trace(R[:3, :3]) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    """Angle of a rotation matrix in degrees (geodesic distance to identity), as
+    atan2(sin θ, cos θ): sin θ from the antisymmetric part, cos θ from the trace.
+    arccos of the trace alone turns a matrix orthonormal only to 1e-6 (KITTI's poses)
+    into a false 0.09° near the identity; the antisymmetric part carries no such error."""
+    R = np.asarray(R, np.float64)[:3, :3]
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return float(np.degrees(np.arctan2(np.linalg.norm(axis) / 2.0, (np.trace(R) - 1.0) / 2.0)))
 
 
 def ground_height(

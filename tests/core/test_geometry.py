@@ -36,3 +36,19 @@ def test_inverse_and_transform():
 
 def test_rotation_angle():
     assert abs(rotation_angle_deg(rot_z(np.radians(30))) - 30.0) < 1e-9
+
+
+def test_rotation_angle_is_exact_for_rotations_and_blind_to_a_near_orthonormal_error():
+    from semanticflow_core.geometry import rot_zyx
+
+    for deg in (0.0, 0.01, 1.0, 30.0, 90.0, 179.0):
+        R = rot_zyx(np.radians(deg), 0.0, 0.0)
+        assert abs(rotation_angle_deg(R) - deg) < 1e-9
+    R = rot_zyx(0.3, -0.2, 0.1)  # a general rotation: the angle of its axis-angle form
+    c = (np.trace(R) - 1) / 2
+    assert abs(rotation_angle_deg(R) - np.degrees(np.arccos(c))) < 1e-9
+    # a motion scored against itself when the poses are orthonormal only to 1e-6 (KITTI):
+    # a symmetric error of 1e-6 is no rotation; arccos of the trace alone read 0.06-0.09°
+    E = np.eye(3) + 1e-6 * np.array([[-1.0, 0.5, 0.2], [0.5, -0.8, 0.3], [0.2, 0.3, -1.2]])
+    assert rotation_angle_deg(E) < 1e-6
+    assert np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1, 1))) > 0.05
