@@ -93,7 +93,6 @@ def write_labels(
         "config": cfg.to_dict(),
         "config_digest": cfg.digest(),
         "scene": scene.path.name,
-        "scene_fingerprint": scene_fingerprint(scene),
         "version": __version__,
         "kind": KIND,
     }
@@ -122,6 +121,9 @@ def write_labels(
         means = {k: v / max(count, 1) for k, v in totals.items()}
         w.set_attr("seconds_per_frame", means)
         w.set_attr("warnings", scene_warnings(scene.timestamps, checked, sanity))
+        # after the labels: their pass read every frame, so the hashes are kept (before
+        # it, this read the whole scene once more)
+        w.set_attr("scene_fingerprint", scene_fingerprint(scene))
     return means
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from contextlib import closing
 from pathlib import Path
 
 from semanticflow_core.errors import InputError
@@ -166,7 +167,7 @@ def run_dataset(args: argparse.Namespace) -> int:
             raise InputError("--mark", f"must be one of {', '.join(triage.MARKS)}, got {mark!r}")
         if not path.is_file():
             raise InputError(path, "no triage database here (run `semanticflow review DIR`)")
-        with _closing(triage.connect(path)) as conn:
+        with closing(triage.connect(path)) as conn:
             m = triage.set_mark(conn, track, mark, getpass.getuser(), args.note or "")
         print(f"marked {m.id} {m.mark} (by {m.who}, {m.at_utc}) in {path}")
         return 0
@@ -176,10 +177,10 @@ def run_dataset(args: argparse.Namespace) -> int:
     else:
         if not path.is_file():
             raise InputError(path, "no triage database here (run `semanticflow review DIR`)")
-        with _closing(triage.connect(path)) as conn:
+        with closing(triage.connect(path)) as conn:
             rows = triage.load_tracks(conn)
         scenes = None
-    with _closing(triage.connect(path)) as conn:
+    with closing(triage.connect(path)) as conn:
         marked = triage.marks(conn)
     if args.scene:
         print(format_tracks(rows, marked, args.top, args.all, scenes, path))
@@ -228,21 +229,10 @@ def _review(args, path: Path):
         status = 2
     rows = [TrackRow.from_json(t) for done in batch.done for t in done["tracks"]]
     rows.sort(key=lambda r: (r.tier, -r.severity, r.scene, r.first, r.id))
-    with _closing(triage.connect(path)) as conn:
+    with closing(triage.connect(path)) as conn:
         triage.store_tracks(conn, rows, [Path(d["scene"]).name for d in batch.done])
     scenes = [{k: v for k, v in d.items() if k != "tracks"} for d in batch.done]
     return status, rows, scenes
-
-
-class _closing:
-    def __init__(self, conn):
-        self.conn = conn
-
-    def __enter__(self):
-        return self.conn
-
-    def __exit__(self, *exc):
-        self.conn.close()
 
 
 def _mark_json(m) -> dict | None:

@@ -29,7 +29,6 @@ from semanticflow_core.data import open_scene
 from semanticflow_core.errors import InputError
 from semanticflow_core.eval.ego import ego_motion_error
 from semanticflow_core.geometry import make_se3, rot_zyx, transform_points
-from semanticflow_core.sim import SimConfig, simulate_scene
 
 
 def test_grid_ground_on_a_sloped_plane_with_a_box():
@@ -184,27 +183,7 @@ def test_icp_recovers_a_known_motion(sim_scene):
     assert t < 0.01 and r < 0.05
 
 
-def test_icp_follows_the_surfaces_not_the_rings(tmp_path):
-    # Seed 9103's road pitches the ego by 0.2-0.3° a frame. With every point and every
-    # target, ICP started at the true motion walks off it to align the far rings (which
-    # move with the sensor): 0.15-0.29° of error. Near points and surface targets only
-    # keep it within 0.03°.
-    path = tmp_path / "s.h5"
-    simulate_scene(SimConfig(frames=3, seed=9103), path)
-    scene = open_scene(path)
-    pair, nxt = scene.pair(1), scene.frame(2)
-    src = pair.frame0.points[pair.frame0.instance_id == 0]
-    dst = nxt.points[nxt.instance_id == 0]
-    # our own levels: small_gicp's first step already keeps off the rings (0.015°)
-    every = EgoConfig(max_range_m=1000.0, min_planarity=0.0, source_every=1, engine="own")
-    _, r_old = ego_motion_error(
-        icp_ego_motion(src, dst, every, init=pair.ego_motion).transform, pair.ego_motion
-    )
-    t, r = ego_motion_error(
-        icp_ego_motion(src, dst, EgoConfig(), init=pair.ego_motion).transform, pair.ego_motion
-    )
-    assert r_old > 0.15
-    assert r < 0.03 and t < 0.005
+# ICP on surfaces, not the rings, for both engines: test_ego_engine.py
 
 
 def test_icp_matches_open3d_and_repeats_bit_for_bit(sim_scene):
