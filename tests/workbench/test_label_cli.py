@@ -142,22 +142,51 @@ def test_a_bad_scene_in_a_parallel_run_is_one_line_not_a_broken_pool(sim_scene, 
     assert not (tmp_path / "bad.labels.h5").exists()
 
 
-def test_the_progress_bar_counts_frames_once_per_pass(sim_scene, tmp_path):
+def test_the_progress_bar_counts_frames_once_per_pass(sim_scene, tmp_path, monkeypatch):
     import subprocess
     import sys
 
+    import tqdm
+
     from semanticflow_core.coarse.config import CoarseConfig
     from semanticflow_core.coarse.pipeline import label_scene
+
+    from workbench.cli.common import Bar
 
     with open_scene(sim_scene) as s:
         n = len(s)
         calls = []
         list(label_scene(s, CoarseConfig(), progress=lambda d, t: calls.append((d, t))))
     assert calls == [(i, n) for i in range(1, n + 1)] * 2  # not 1..2n against 2n
+
+    # What the bars count, not what tqdm happens to draw: a fast machine finishes a pass
+    # inside tqdm's redraw interval and never draws its last count.
+    bars = []
+
+    class Recorder:
+        def __init__(self, total, initial, desc, unit, leave):
+            self.total, self.n, self.desc = total, initial, desc
+            bars.append(self)
+
+        def update(self, k):
+            self.n += k
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(tqdm, "tqdm", Recorder)
+    bar = Bar("label s.h5", ("pass 1/2", "pass 2/2"))  # as label.py makes it
+    for done, total in calls:
+        bar(done, total)
+    assert [(b.desc, b.total, b.n) for b in bars] == [
+        ("label s.h5 (pass 1/2)", n, n),
+        ("label s.h5 (pass 2/2)", n, n),
+    ]
     scene = tmp_path / "s.h5"
     shutil.copy(sim_scene, scene)
     res = subprocess.run([sys.executable, "-m", "workbench.cli", "label", str(scene)],
                          capture_output=True)  # fmt: skip
     err = res.stderr.decode()
-    assert res.returncode == 0 and "(pass 2/2)" in err and f"{n}/{n}" in err
+    # tqdm draws every bar when it opens, whatever the machine's speed
+    assert res.returncode == 0 and "(pass 1/2)" in err and "(pass 2/2)" in err
     assert f"/{2 * n} " not in err
