@@ -64,7 +64,7 @@ def nsfp_rows(pairs: int = 3) -> list[list]:
         if i >= pairs:
             break
         t = time.perf_counter()
-        flow = predict_pair(model, pair, cfg.data.range_m, cfg.data.remove_ground).flow
+        flow = predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground).flow
         times["SemanticFlow tiny"].append(time.perf_counter() - t)
         scores["SemanticFlow tiny"].add(score_pair(pair, flow))
         f0, f1 = pair.frame0, pair.frame1

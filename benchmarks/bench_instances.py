@@ -142,7 +142,7 @@ def main() -> None:
                 mask = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)
                 objects = dynamic_objects(pair)[mask]
                 t = time.perf_counter()
-                p = predict_pair(model, pair, cfg.data.range_m, cfg.data.remove_ground)
+                p = predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground)
                 secs["network"] += time.perf_counter() - t
                 fg = np.zeros(f0.num_points, np.float32)
                 fg[p.seen] = 1.0 - torch.sigmoid(p.output.logits[:, 0]).numpy()

@@ -88,7 +88,7 @@ def main() -> None:
     model, tcfg, state = load_model(run / "last.pt")
 
     def net(pair):
-        return predict_pair(model, pair, tcfg.data.range_m, tcfg.data.remove_ground).flow
+        return predict_pair(model, pair, tcfg.inference_crop_m, tcfg.data.remove_ground).flow
 
     rows = []
     methods = ((f"{args.preset} ({state['step']} steps)", net), ("ego motion only", ego_only))

@@ -93,7 +93,7 @@ def train_speed_rows(data: Path, d: Path) -> list[list]:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
     model, tcfg, _ = load_model(d / "speed" / "last.pt")
     pair = open_scene(sorted(data.glob("s*.h5"))[0]).pair(0)
-    infer = best_of(lambda: predict_pair(model, pair, tcfg.data.range_m, True), repeat=3)
+    infer = best_of(lambda: predict_pair(model, pair, tcfg.inference_crop_m, True), repeat=3)
     return [
         [
             "tiny",
@@ -119,7 +119,7 @@ def ablation_rows(train_dir: Path, test: list[Path], d: Path, steps: int) -> lis
                 *_score(
                     test,
                     lambda p, m=model, c=tcfg: (
-                        predict_pair(m, p, c.data.range_m, c.data.remove_ground).flow
+                        predict_pair(m, p, c.inference_crop_m, c.data.remove_ground).flow
                     ),
                 ),
             ]

@@ -89,7 +89,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
                 f0, f1 = pair.frame0, pair.frame1
                 g0, g1 = labels[i].ground, labels[i + 1].ground
                 psi = labels[i].dufo
-                p = predict_pair(model, pair, cfg.data.range_m, cfg.data.remove_ground)
+                p = predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground)
                 flows = {
                     "semanticflow": (p.flow, p.instance),
                     "semanticflow_gated": (gated_flow(pair, p, gate), p.instance),

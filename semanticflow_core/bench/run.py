@@ -171,7 +171,7 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
     p = predict_pair(
         model,
         pair,
-        train_cfg.data.range_m,
+        train_cfg.inference_crop_m,
         train_cfg.data.remove_ground,
         ego_motion=ego,
         device=device,

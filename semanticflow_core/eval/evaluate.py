@@ -19,6 +19,11 @@ Harm (:mod:`.harm`, when asked for): every pair with an ego motion (poses or a s
 F_ego, and with the coarse ψ that the caller reads from a label sidecar, the harm on
 static points and the instances invented on them. A scene with poses and no flow labels
 gets only these, which is what a user's own logs usually allow.
+
+Motion (:mod:`.motion`, when asked for): on the same pairs, each object the coarse stage
+(its clusters, from the caller) or the model (its moving instances) calls dynamic is
+registered rigidly onto t+1, and the points the prediction leaves short of that fit are
+counted: what flow labels would show as FD, without them.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from .flow import (
     three_way_epe,
 )
 from .harm import HarmConfig, HarmScores, pair_harm, pool_harm
+from .motion import MotionConfig, MotionScores, pair_motion, pool_motion
 from .objects import dynamic_objects
 from .segmentation import (
     EMPTY,
@@ -111,12 +117,21 @@ class EvalReport:
     harm: list[HarmScores] = field(default_factory=list)  # one per pair with ego motion
     harm_pairs: list[int] = field(default_factory=list)  # the pair index of each of those
     harm_cfg: HarmConfig | None = None  # None: harm not asked for
+    motion: list[MotionScores] = field(default_factory=list)  # on the harm pairs
+    motion_cfg: MotionConfig | None = None  # None: the motion score not asked for
 
     def harm_pooled(self) -> HarmScores | None:
         """The harm of every pair pooled (:func:`~.harm.pool_harm`); None when not run."""
         if self.harm_cfg is None or not self.harm:
             return None
         return pool_harm(self.harm, self.harm_cfg, self.harm_pairs)
+
+    def motion_pooled(self) -> MotionScores | None:
+        """The motion score of every pair pooled (:func:`~.motion.pool_motion`); None
+        when not run."""
+        if self.motion_cfg is None or not self.motion:
+            return None
+        return pool_motion(self.motion, self.motion_cfg, self.harm_pairs)
 
     def summary(self) -> dict:
         """The flow and segmentation metrics (``frames`` 0 and no metrics when no pair has
@@ -131,6 +146,15 @@ class EvalReport:
                 "pairs": [
                     {"pair": i, **h.to_dict()}
                     for i, h in zip(self.harm_pairs, self.harm, strict=True)
+                ],
+            }
+        motion = self.motion_pooled()
+        if motion is not None:
+            out["motion"] = {
+                "pooled": motion.to_dict(),
+                "pairs": [
+                    {"pair": i, **{k: v for k, v in m.to_dict().items() if k != "worst"}}
+                    for i, m in zip(self.harm_pairs, self.motion, strict=True)
                 ],
             }
         return out
@@ -234,6 +258,13 @@ def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
 #: ``eval/`` imports no coarse stage. A scene's own ground mask is used before this one.
 HarmInputs = Callable[[int, FramePair], tuple[np.ndarray | None, np.ndarray | None]]
 
+#: ``(pair index, pair) -> (clusters of t, ψ of t+1, ground of t+1)`` for the motion
+#: score, each None when unknown: what a label sidecar says (``cluster``, ``dufo``,
+#: ``ground``). A scene's own ground mask of t+1 is used before this one.
+MotionInputs = Callable[
+    [int, FramePair], tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]
+]
+
 
 def evaluate(
     pred_path: Path,
@@ -242,15 +273,21 @@ def evaluate(
     min_gt_points: int = 50,
     harm: HarmConfig | None = None,
     harm_inputs: HarmInputs | None = None,
+    motion: MotionConfig | None = None,
+    motion_inputs: MotionInputs | None = None,
 ) -> EvalReport:
     """Score every pair of ``scene`` that has ground truth and a prediction; with ``harm``,
     also the harm (:mod:`.harm`) of every pair with an ego motion, ground truth or not,
-    with ψ and ground from ``harm_inputs``. Predicted instances are the file's
+    with ψ and ground from ``harm_inputs``, and with ``motion`` (which needs ``harm``)
+    the motion score (:mod:`.motion`) of the same pairs, with the clusters, ψ of t+1 and
+    ground of t+1 from ``motion_inputs``. Predicted instances are the file's
     ``instance``, else its ``label`` (as for the segmentation scores)."""
     pred_path = Path(pred_path)
     if not pred_path.is_file():
         raise InputError(pred_path, "no such file")
-    rep = EvalReport(seg=SegScores(min_gt_points), harm_cfg=harm)
+    if motion is not None and harm is None:
+        raise ValueError("evaluate: the motion score is computed on the harm pairs: give harm")
+    rep = EvalReport(seg=SegScores(min_gt_points), harm_cfg=harm, motion_cfg=motion)
     try:
         f = h5py.File(pred_path, "r")
     except OSError as e:
@@ -270,6 +307,18 @@ def evaluate(
                     ground = f0.ground_mask
                 rep.harm.append(pair_harm(f0.points, flow, ego, ground, psi, label, harm))
                 rep.harm_pairs.append(i)
+                if motion is not None:
+                    f1 = pair.frame1
+                    cluster, psi1, ground1 = (
+                        motion_inputs(i, pair) if motion_inputs else (None, None, None)
+                    )
+                    if f1.ground_mask is not None:
+                        ground1 = f1.ground_mask
+                    m = pair_motion(
+                        f0.points, f1.points, flow, ego, ground, ground1, cluster, psi1, label,
+                        motion,
+                    )  # fmt: skip
+                    rep.motion.append(m)
             if f0.flow is None:
                 continue
             m = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)

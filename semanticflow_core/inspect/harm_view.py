@@ -11,7 +11,11 @@ where a prediction invents motion. :func:`frame_state` keeps two things of it:
   (with labels the EPE says more), computed exactly as ``semanticflow eval`` does for one
   pair: ψ is the frame's coarse ``dufo``, the ground the scene's mask (else the coarse
   stage's), the instances the prediction's ``instance``. :func:`harm_metrics` flattens
-  it into the frame's metrics under ``harm/``.
+  it into the frame's metrics under ``harm/``;
+- ``motion``: the frame's :class:`~..eval.motion.MotionScores` in the same case, computed
+  as ``semanticflow eval`` does (the coarse clusters of t, ψ and the ground of t+1 from
+  the labels of t+1, the prediction's instances); :func:`motion_metrics` flattens it
+  under ``motion/``.
 """
 
 from __future__ import annotations
@@ -24,10 +28,12 @@ from ..coarse.pipeline import FrameLabels
 from ..data.frame import FramePair
 from ..eval.flow import ego_flow
 from ..eval.harm import HarmConfig, HarmScores, pair_harm
+from ..eval.motion import MotionConfig, MotionScores, pair_motion
 from ..model.infer import Prediction
 
-#: The metric keys' prefix (``metrics/harm/...`` in Rerun).
+#: The metric keys' prefixes (``metrics/harm/...``, ``metrics/motion/...`` in Rerun).
 HARM = "harm"
+MOTION = "motion"
 
 
 def ego_residual(points: np.ndarray, flow: np.ndarray, ego_motion: np.ndarray) -> np.ndarray:
@@ -44,6 +50,36 @@ def frame_harm(
     f0 = pair.frame0
     ground = f0.ground_mask if f0.ground_mask is not None else labels.ground
     return pair_harm(f0.points, pred.flow, pair.ego_flow(), ground, labels.dufo, pred.instance, cfg)
+
+
+def frame_motion(
+    pair: FramePair,
+    labels: FrameLabels,
+    labels1: FrameLabels | None,
+    pred: Prediction,
+    cfg: MotionConfig,
+) -> MotionScores:
+    """:func:`~..eval.motion.pair_motion` of ``pred`` on ``pair`` (module doc); without
+    the labels of t+1 (the last frame), no ψ of t+1 and the scene's ground mask only."""
+    f0, f1 = pair.frame0, pair.frame1
+    ground0 = f0.ground_mask if f0.ground_mask is not None else labels.ground
+    ground1 = f1.ground_mask
+    if ground1 is None and labels1 is not None:
+        ground1 = labels1.ground
+    psi1 = None if labels1 is None else labels1.dufo
+    return pair_motion(f0.points, f1.points, pred.flow, pair.ego_flow(), ground0, ground1,
+                       labels.cluster, psi1, pred.instance, cfg)  # fmt: skip
+
+
+def motion_metrics(m: MotionScores) -> dict[str, float]:
+    """The frame metrics of ``m``: ``motion/share_short`` (NaN without fitted objects),
+    ``motion/short_points``, ``motion/objects`` and ``motion/unverified_points``."""
+    return {
+        f"{MOTION}/share_short": float(m.share_short),
+        f"{MOTION}/short_points": float(m.short),
+        f"{MOTION}/objects": float(len(m.objects)),
+        f"{MOTION}/unverified_points": float(m.unverified),
+    }
 
 
 def band_key(kind: str, lo: float, hi: float) -> str:

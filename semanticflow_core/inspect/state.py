@@ -30,6 +30,7 @@ from ..eval.flow import (
     three_way_epe,
 )
 from ..eval.harm import HarmConfig, HarmScores
+from ..eval.motion import MotionConfig, MotionScores
 from ..eval.objects import dynamic_objects
 from ..eval.segmentation import binary_counts
 from ..losses.config import LossConfig
@@ -37,7 +38,7 @@ from ..losses.terms import LossInputs, loss_terms, trace_terms
 from ..model.infer import Prediction, predict_pair
 from ..model.network import SemanticFlowNet
 from ..trace import Trace
-from .harm_view import ego_residual, frame_harm, harm_metrics
+from .harm_view import ego_residual, frame_harm, frame_motion, harm_metrics, motion_metrics
 
 # Confusion classes of static/dynamic colouring (the AnnotationContext's ids).
 TN, FP, FN, TP, UNSCORED = 0, 1, 2, 3, 4
@@ -94,6 +95,7 @@ class FrameState:
             motion; None without a prediction or an ego motion (poses).
         harm: the harm scores (:mod:`.harm_view`) when the pair has a prediction and an
             ego motion but no flow labels; None otherwise.
+        motion: the motion score (:mod:`.harm_view`) in the same case; None otherwise.
     """
 
     index: int
@@ -111,6 +113,7 @@ class FrameState:
     seconds: dict[str, float]
     residual: np.ndarray | None = None
     harm: HarmScores | None = None
+    motion: MotionScores | None = None
 
     @property
     def timestamp_ns(self) -> int:
@@ -181,17 +184,19 @@ def frame_state(
             flags = pair.dynamic_mask(pred.flow)
             metrics.update(_model_metrics(pair, pred, objects, region, min_gt_points))
         confusion = _confusion(flags, gt_dyn, pair, labels.ground)
-    residual = harm = None
+    residual = harm = motion = None
     if pred is not None and pair.ego_motion is not None:
         residual = ego_residual(pair.frame0.points, pred.flow, pair.ego_motion)
         if pair.frame0.flow is None:  # no EPE: the harm scores say what the poses allow
             hcfg = HarmConfig(region=region)
             harm = frame_harm(pair, labels, pred, hcfg)
             metrics.update(harm_metrics(harm, hcfg))
+            motion = frame_motion(pair, labels, labels1, pred, MotionConfig(region=region))
+            metrics.update(motion_metrics(motion))
     seconds["metrics"] = time.perf_counter() - t0
     return FrameState(
         index, pair, labels, labels1, pred, losses, epe, gt_dyn, objects, confusion, metrics,
-        trace, seconds, residual, harm,
+        trace, seconds, residual, harm, motion,
     )  # fmt: skip
 
 

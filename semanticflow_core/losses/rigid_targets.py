@@ -12,8 +12,9 @@ backwards (docs/model.md).
 motion measured against frame t+1: point-to-point ICP (open3d) from the cluster's
 ego-compensated points to t+1's points around them, started from several translations
 (SeFlow's, the shift of the centroid onto t+1's dynamic points nearby, and none), the
-fit with the highest fitness kept when it reaches ``min_fitness``. A cluster with no
-accepted fit keeps SeFlow's target. The targets depend only on the fixed points, so the
+best fit kept when it reaches ``min_fitness`` (:func:`..rigid.best_fit`: the highest
+fitness, near-ties by the lower RMSE). A cluster with no accepted fit keeps SeFlow's
+target. The targets depend only on the fixed points, so the
 pair cache computes them once per pair.
 """
 
@@ -22,13 +23,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 import torch
 
 from ..config import Config, param
+from ..rigid import best_fit, box_around, centroid_start
 from .seflow import cluster_targets
-
-_reg = o3d.pipelines.registration
 
 
 @dataclass(frozen=True)
@@ -63,44 +62,18 @@ def rigid_cluster_targets(
         if len(sel) < cfg.min_points:
             continue
         src = comp[sel]
-        near = np.all(
-            (dst_all >= src.min(0) - cfg.search_m) & (dst_all <= src.max(0) + cfg.search_m), axis=1
-        )
+        near = box_around(src, dst_all, cfg.search_m)
         if near.sum() < cfg.min_points:
             continue
         dst = dst_all[near]
         starts = [np.zeros(3)]
         if has[sel[0]]:
             starts.append(target[sel[0]] - ego_flow[sel[0]])
-        moving = dyn1[near]
-        if moving.sum() >= cfg.min_points:
-            starts.append(dst[moving].mean(0) - src.mean(0))
-        best = _best_fit(src, dst, starts, cfg)
+        shift = centroid_start(src, dst, dyn1[near], cfg.min_points)
+        if shift is not None:
+            starts.append(shift)
+        best = best_fit(src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness)
         if best is not None:
-            target[sel] = src @ best[:3, :3].T + best[:3, 3] - pc0[sel]
+            target[sel] = best.apply(src) - pc0[sel]
             has[sel] = True
     return target.astype(np.float32), has
-
-
-def _best_fit(
-    src: np.ndarray, dst: np.ndarray, starts: list[np.ndarray], cfg: RigidTargetConfig
-) -> np.ndarray | None:
-    """The (4, 4) ICP fit of highest fitness over the starting translations, or None
-    when none reaches ``min_fitness``."""
-    s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
-    d = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(dst))
-    best, best_fit = None, cfg.min_fitness
-    for shift in starts:
-        init = np.eye(4)
-        init[:3, 3] = shift
-        res = _reg.registration_icp(
-            s,
-            d,
-            cfg.max_corr_m,
-            init,
-            _reg.TransformationEstimationPointToPoint(),
-            _reg.ICPConvergenceCriteria(max_iteration=cfg.iterations),
-        )
-        if res.fitness >= best_fit:
-            best, best_fit = np.asarray(res.transformation), res.fitness
-    return best

@@ -25,6 +25,16 @@ class ModelConfig(Config):
         lo=5.0,
         hi=200.0,
     )
+    infer_range_m: float = param(
+        0.0,
+        "half width of the BEV grid, and of the crop, at inference (m); 0 = range_m. With "
+        "absolute_xy off the network is translation-equivariant, so a grid wider than the "
+        "training one runs the same weights over more of the sweep at no cost to the "
+        "training step: tiny trains at 32 m and predicts the 35 m evaluation box "
+        "(docs/experiments/2026-12-24-range-35m.md)",
+        lo=0.0,
+        hi=200.0,
+    )
     point_dim: int = param(32, "f⁰ channels of the point MLP", lo=4, hi=512)
     encoder_channels: tuple[int, ...] = (32, 64, 128)
     hidden_dim: int = param(64, "GRU_v / GRU_p state size", lo=4, hi=1024)
@@ -69,14 +79,28 @@ class ModelConfig(Config):
             raise InputError(
                 "ModelConfig.correlation_radius", "needs an encoder with a stride-2 level"
             )
+        if self.infer_range_m and self.absolute_xy:
+            raise InputError(
+                "ModelConfig.infer_range_m",
+                "needs absolute_xy off: a network that sees x, y is not translation-equivariant",
+            )
         if not self.encoder_channels or any(c < 1 for c in self.encoder_channels):
             raise InputError("ModelConfig.encoder_channels", "needs at least one positive width")
 
     @property
     def grid_size(self) -> int:
-        """BEV cells per side, rounded up so every encoder level halves it exactly."""
+        """BEV cells per side in training, rounded up so every encoder level halves it
+        exactly."""
+        return self.grid_cells(self.range_m)
+
+    def eval_range_m(self) -> float:
+        """The grid's half width at inference: ``infer_range_m``, else ``range_m``."""
+        return self.infer_range_m or self.range_m
+
+    def grid_cells(self, range_m: float) -> int:
+        """BEV cells per side of a grid of half width ``range_m`` (see grid_size)."""
         step = 2 ** (len(self.encoder_channels) - 1)
-        cells = int(round(2 * self.range_m / self.voxel_m))
+        cells = int(round(2 * range_m / self.voxel_m))
         return -(-cells // step) * step
 
     def receptive_field_m(self) -> float:

@@ -114,11 +114,19 @@ class SemanticFlowNet(nn.Module):
         nn.init.zeros_(self.flow_head.weight)  # start at F = F_ego
         nn.init.zeros_(self.flow_head.bias)
 
+    def grid(self) -> tuple[float, int]:
+        """(half width in m, cells per side) of the BEV grid: the training one in train
+        mode, ``infer_range_m``'s in eval mode (ModelConfig)."""
+        cfg = self.cfg
+        half = cfg.range_m if self.training else cfg.eval_range_m()
+        return half, cfg.grid_cells(half)
+
     def _embed(
         self, points: Tensor, batch: Tensor, ground_z: Tensor | None
     ) -> tuple[Tensor, Tensor]:
         cfg = self.cfg
-        flat, offset = pillar_index(points, batch, cfg.voxel_m, cfg.range_m, cfg.grid_size)
+        half, g = self.grid()
+        flat, offset = pillar_index(points, batch, cfg.voxel_m, half, g)
         # Inputs of order one: offsets in voxels, heights and positions in units of
         # _HEIGHT_M and range_m (raw metres of ±50 next to offsets of ±0.15 starve the
         # offsets' weights under Adam's shared step size).
@@ -132,7 +140,7 @@ class SemanticFlowNet(nn.Module):
         return f0, flat
 
     def forward(self, x: ModelBatch, keep_iterations: bool = False) -> ModelOutput:
-        cfg, g, b = self.cfg, self.cfg.grid_size, x.size
+        cfg, g, b = self.cfg, self.grid()[1], x.size
         ego_flow = x.ego_flow()
         pc0 = x.pc0 + ego_flow  # in t+1's coordinates
         f0, cell0 = self._embed(pc0, x.batch0, x.ground_z)

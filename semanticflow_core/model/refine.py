@@ -1,12 +1,18 @@
 """Rigid refinement of the network's flow (``infer --refine rigid``), beyond the paper.
 
 Each predicted instance that moves (its mean flow beyond the ego flow is at least
-``min_motion_m``) is treated as one rigid body: the rigid motion closest to its predicted
-flow (Kabsch) seeds a point-to-point ICP (open3d) from its frame-t points to frame t+1's
-non-ground points near where the flow put them; when the fit holds (fitness at least
-``min_fitness``, and it stays within ``max_change_m`` of the network's flow) the
-instance's flow is replaced by the fitted motion. Everything else keeps the network's
-flow. The raw network is what the paper's targets are about; this is an option on top.
+``min_motion_m``) is treated as one rigid body and fitted onto frame t+1 by ICP from
+several starts (:mod:`..rigid`): the rigid motion closest to the network's flow (Kabsch),
+the ego motion alone, no motion in the ego frame (a car followed at the ego's speed),
+and the shifts of its ego-moved centroid onto the centroids of the t+1 objects nearby
+that hold moving points (points of t+1 that no ego-moved point of t
+explains; the seed ICP-Flow and the rigid cluster targets use), polished point-to-plane
+(``polish`` of :func:`..rigid.best_fit`). The best fit replaces the
+instance's flow when it holds (fitness at least ``min_fitness``), however far it is from
+the network's flow: the network's error is what this is for (a car given 0.3 m of its
+1.1 m), so there is no cap on the change. What the network calls static (instance 0, or
+an instance moving less than ``min_motion_m``) keeps the network's flow. The raw network
+is what the paper's targets are about; this is an option on top.
 """
 
 from __future__ import annotations
@@ -14,45 +20,52 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 
 from ..config import Config, param
-
-_reg = o3d.pipelines.registration
+from ..rigid import (
+    best_fit,
+    box_around,
+    kabsch,
+    moving_points1,
+    object_centroid_starts,
+    shifted,
+)
 
 
 @dataclass(frozen=True)
 class RefineConfig(Config):
-    """When an instance counts as moving, and when its ICP fit is accepted."""
+    """When an instance counts as moving, where its fit is searched, when it is accepted."""
 
     min_motion_m: float = param(
         0.05, "least mean |F − F_ego| of an instance to refine it (m per frame)", lo=0.0, hi=10.0
     )
     min_points: int = param(10, "least points of an instance to refine it", lo=3, hi=10**6)
-    max_corr_m: float = param(0.3, "ICP correspondence distance (m)", lo=0.01, hi=5.0)
-    iterations: int = param(30, "ICP iterations", lo=1, hi=1000)
-    min_fitness: float = param(0.5, "least ICP fitness to accept the fit", lo=0.0, hi=1.0)
-    max_change_m: float = param(
-        0.5, "largest mean change from the network's flow the fit may make (m)", lo=0.0, hi=10.0
+    search_m: float = param(
+        3.0,
+        "t+1's points this far around the instance (where the ego motion and where the "
+        "network put it) are its candidates (m; real cars move up to 3 m a sweep)",
+        lo=0.1,
+        hi=20.0,
     )
+    moving_gap_m: float = param(
+        0.3,
+        "a point of t+1 this far from every ego-moved point of t is moving: it seeds the "
+        "centroid start (m)",
+        lo=0.01,
+        hi=5.0,
+    )
+    object_eps_m: float = param(
+        0.8, "t+1's candidates within this of each other are one object (m)", lo=0.05, hi=5.0
+    )
+    max_corr_m: float = param(0.3, "ICP correspondence distance (m)", lo=0.01, hi=5.0)
+    iterations: int = param(30, "ICP iterations per start", lo=1, hi=1000)
+    min_fitness: float = param(0.5, "least ICP fitness to accept the fit", lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)
 class Refinement:
     flow: np.ndarray  # (N, 3) float32
     refined: np.ndarray  # (K,) instance ids whose flow was replaced by the fit
-
-
-def rigid_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """(4, 4) least-squares rigid motion taking ``src`` onto ``dst`` (Kabsch, no
-    reflection)."""
-    cs, cd = src.mean(0), dst.mean(0)
-    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, cd - R @ cs
-    return T
 
 
 def refine_rigid(
@@ -64,12 +77,13 @@ def refine_rigid(
     seen1: np.ndarray | None = None,
     cfg: RefineConfig = RefineConfig(),
 ) -> Refinement:
-    """``flow`` with every moving instance of ``label`` (> 0) replaced by its ICP fit to
-    ``pc1`` (only the points ``seen1``, e.g. non-ground, when given)."""
+    """``flow`` with every moving instance of ``label`` (> 0) replaced by its best rigid
+    fit to ``pc1`` (only the points ``seen1``, e.g. non-ground, when given)."""
     out = flow.astype(np.float64)
-    target = pc1[seen1] if seen1 is not None else pc1
-    target = target.astype(np.float64)
+    target = (pc1[seen1] if seen1 is not None else pc1).astype(np.float64)
+    comp_all = pc0.astype(np.float64) + ego_flow
     refined = []
+    moving1 = None  # computed once, for the first instance that needs it
     for k in np.unique(label[label > 0]):
         sel = np.flatnonzero(label == k)
         if len(sel) < cfg.min_points:
@@ -77,27 +91,19 @@ def refine_rigid(
         if np.linalg.norm(flow[sel] - ego_flow[sel], axis=1).mean() < cfg.min_motion_m:
             continue
         src = pc0[sel].astype(np.float64)
-        moved = src + out[sel]
-        near = np.all(
-            (target >= moved.min(0) - 2 * cfg.max_corr_m)
-            & (target <= moved.max(0) + 2 * cfg.max_corr_m),
-            axis=1,
-        )
+        moved, comp = src + out[sel], comp_all[sel]
+        near = box_around(np.concatenate([moved, comp]), target, cfg.search_m)
         if near.sum() < cfg.min_points:
             continue
-        init = rigid_fit(src, moved)
-        res = _reg.registration_icp(
-            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src)),
-            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target[near])),
-            cfg.max_corr_m,
-            init,
-            _reg.TransformationEstimationPointToPoint(),
-            _reg.ICPConvergenceCriteria(max_iteration=cfg.iterations),
-        )
-        T = np.asarray(res.transformation)
-        fitted = src @ T[:3, :3].T + T[:3, 3] - src
-        change = np.linalg.norm(fitted - out[sel], axis=1).mean()
-        if res.fitness >= cfg.min_fitness and change <= cfg.max_change_m:
-            out[sel] = fitted
+        if moving1 is None:
+            moving1 = moving_points1(comp_all, target, cfg.moving_gap_m)
+        dst = target[near]
+        ego_T = kabsch(src, comp)
+        shifts = object_centroid_starts(comp, dst, moving1[near], cfg.object_eps_m, cfg.min_points)
+        # the network first: in a tie (a flank, a wall) its flow is kept
+        starts = [kabsch(src, moved), ego_T, np.eye(4), *(shifted(ego_T, v) for v in shifts)]
+        fit = best_fit(src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, True)
+        if fit is not None:
+            out[sel] = fit.apply(src) - src
             refined.append(int(k))
     return Refinement(out.astype(np.float32), np.array(refined, np.int64))

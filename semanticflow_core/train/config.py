@@ -109,6 +109,15 @@ class TrainConfig(Config):
         ):
             raise InputError("TrainConfig.data_shares", "shares must be >= 0, not all 0")
 
+    @property
+    def inference_crop_m(self) -> float:
+        """The crop every inference route uses (infer, log, view, bench, validation):
+        the training crop widened to the network's inference grid
+        (``model.infer_range_m``); 0 (no crop) stays 0."""
+        if self.data.range_m <= 0:
+            return 0.0
+        return max(self.data.range_m, self.model.eval_range_m())
+
 
 def _ablation(loss: str) -> TrainConfig:
     return TrainConfig(preset=loss, loss=LOSS_PRESETS[loss])

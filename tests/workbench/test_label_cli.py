@@ -150,7 +150,6 @@ def test_the_progress_bar_counts_frames_once_per_pass(sim_scene, tmp_path, monke
 
     from semanticflow_core.coarse.config import CoarseConfig
     from semanticflow_core.coarse.pipeline import label_scene
-
     from workbench.cli.common import Bar
 
     with open_scene(sim_scene) as s:

@@ -81,7 +81,7 @@ def flow_table(scene_path: Path, checkpoint: Path) -> str:
     model, cfg, state = load_model(checkpoint)
 
     def model_flow(pair):
-        return predict_pair(model, pair, cfg.data.range_m, cfg.data.remove_ground).flow
+        return predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground).flow
 
     rows = []
     with open_scene(scene_path) as scene:

@@ -132,14 +132,18 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.eval.evaluate import evaluate
     from semanticflow_core.eval.flow import REGION_PRESETS
     from semanticflow_core.eval.harm import HarmConfig
+    from semanticflow_core.eval.motion import MotionConfig
 
-    from .harm_table import format_harm, harm_inputs, resolve_sidecar
+    from .harm_table import format_harm, format_motion, harm_inputs, motion_inputs, resolve_sidecar
 
     region = REGION_PRESETS[args.region]
-    harm = HarmConfig(region=region)
+    harm, motion = HarmConfig(region=region), MotionConfig(region=region)
     with open_scene(args.gt, args.drop_invalid) as scene:
         labels, note = resolve_sidecar(args.gt, args.labels, scene)
-        rep = evaluate(args.pred, scene, region, args.min_gt_points, harm, harm_inputs(labels))
+        rep = evaluate(
+            args.pred, scene, region, args.min_gt_points, harm, harm_inputs(labels),
+            motion, motion_inputs(labels),
+        )  # fmt: skip
     summary = rep.summary()
     if summary["frames"]:
         print(format_summary(summary))
@@ -147,6 +151,10 @@ def run(args: argparse.Namespace) -> int:
         if summary["frames"]:
             print()
         print(format_harm(summary["harm"], harm, note, per_pair=not summary["frames"]))
+    if "motion" in summary:
+        print()
+        print(format_motion(summary["motion"], motion, note.replace("ψ", "clusters and ψ"),
+                            per_pair=not summary["frames"]))  # fmt: skip
     if args.json:
         with atomic_path(args.json) as tmp:
             tmp.write_text(

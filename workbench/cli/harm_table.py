@@ -59,6 +59,71 @@ def harm_inputs(labels):
     return inputs
 
 
+def motion_inputs(labels):
+    """The :data:`~semanticflow_core.eval.evaluate.MotionInputs` of ``labels`` (or of
+    none): the clusters of t, ψ of t+1 and a ground mask of t+1 (the sidecar's, else the
+    coarse stage's ground segmentation with its default config)."""
+    from semanticflow_core.coarse.config import GroundConfig
+    from semanticflow_core.coarse.ground import ground_mask
+
+    def inputs(i: int, pair):
+        f1 = pair.frame1
+        cluster = psi1 = ground1 = None
+        if labels is not None:
+            cluster = labels.frame(i, pair.frame0.num_points).cluster
+            lab1 = labels.frame(i + 1, f1.num_points)
+            psi1, ground1 = lab1.dufo, lab1.ground
+        if f1.ground_mask is None and (ground1 is None or not ground1.any()):
+            ground1 = ground_mask(f1, GroundConfig())
+        return cluster, psi1, ground1
+
+    return inputs
+
+
+def format_motion(motion: dict, cfg, note: str, per_pair: bool, top: int = TOP_INSTANCES) -> str:
+    """The motion section of ``eval`` (:mod:`semanticflow_core.eval.motion`): per pair
+    (``per_pair``) and pooled, the share of the dynamic objects' points the prediction
+    leaves more than the threshold short of each object's rigid fit to t+1, and the
+    ``top`` worst objects."""
+    pooled = motion["pooled"]
+    thr = cfg.short_threshold_m
+    lines = [
+        f"motion without flow labels ({pooled['pairs']} pairs): each object the coarse stage "
+        "or the model calls dynamic, registered rigidly onto t+1 (ICP from several starts); "
+        f"short: its points the predicted flow leaves more than {thr:g} m from that fit; "
+        "unverified: points of objects with no fit",
+        note,
+        "",
+        "| pair | objects | points | short | share short | unverified points |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
+    rows = [*(motion["pairs"] if per_pair else []), {"pair": "all", **pooled}]
+    lines += [
+        f"| {r['pair']} | {r['objects']} | {r['points']} | {r['short']} | "
+        f"{_f(r['share_short'], 3)} | {r['unverified_points']} |"
+        for r in rows
+    ]
+    worst = pooled["worst"][:top]
+    if not worst:
+        return "\n".join(lines)
+    lines += [
+        "",
+        f"the {len(worst)} worst objects (most points left short)",
+        "",
+        "| pair | source | id | points | fitness | fitted motion (m) | predicted (m) | "
+        "mean gap (m) | short | x, y (m) |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {o['pair']} | {o['source']} | {o['object_id']} | {o['points']} | "
+        f"{_f(o['fitness'], 2)} | {_f(o['fitted_motion_m'], 2)} | "
+        f"{_f(o['predicted_motion_m'], 2)} | {_f(o['gap_m'], 2)} | {o['short']} | "
+        f"{o['x_m']:.1f}, {o['y_m']:.1f} |"
+        for o in worst
+    ]
+    return "\n".join(lines)
+
+
 def _deviation_row(name, h: dict, thresholds) -> str:
     cells = [
         str(name),

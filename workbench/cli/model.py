@@ -255,7 +255,7 @@ def infer(args: argparse.Namespace) -> int:
                 model,
                 scene,
                 args.out,
-                cfg.data.range_m,
+                cfg.inference_crop_m,
                 cfg.data.remove_ground,
                 {
                     "checkpoint": str(args.checkpoint),

@@ -73,7 +73,8 @@ def compare_tab(rrb):
 
 def harm_views(rrb) -> tuple[list, list]:
     """(the harm series for the metric column, the harm tabs beside the frame's
-    document): ``metrics/harm`` of :mod:`semanticflow_core.inspect.harm_view`."""
+    document): ``metrics/harm`` and ``metrics/motion`` of
+    :mod:`semanticflow_core.inspect.harm_view`."""
     deviation = rrb.TimeSeriesView(
         name="Harm: ‖F − F_ego‖ median, p90 (m)", origin=E.HARM,
         contents=["+ $origin/**", "- $origin/share/**", "- $origin/band/**",
@@ -84,7 +85,11 @@ def harm_views(rrb) -> tuple[list, list]:
     instances = rrb.TimeSeriesView(
         name="Instances on ψ-static", origin=f"{E.HARM}/static_instances"
     )
-    return [deviation, shares], [bands, instances]
+    motion = rrb.TimeSeriesView(
+        name="Motion: share of dynamic points left short of their rigid fit",
+        origin=f"{E.MOTION}/share_short",
+    )
+    return [deviation, shares, motion], [bands, instances]
 
 
 def default_blueprint(compare: bool = False, harm: bool = False, losses: bool = True):

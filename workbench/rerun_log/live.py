@@ -131,7 +131,7 @@ class LiveView:
         model.eval()
         try:
             setup = ModelSetup(
-                model, self.cfg.data.range_m, self.cfg.data.remove_ground, self.cfg.loss,
+                model, self.cfg.inference_crop_m, self.cfg.data.remove_ground, self.cfg.loss,
                 self.device, self.cfg.seed,
             )  # fmt: skip
             state = frame_state(self.frame, self.pair, self.labels, self.labels1, setup)

@@ -355,6 +355,16 @@ def frame_markdown(state: FrameState, configs: dict[str, dict] | None = None) ->
             "`band/` by range and height above the ground), and the predicted instances "
             "lying on ψ-static points (semanticflow_core/eval/harm.py)."
         )
+    if state.motion is not None:
+        m = state.motion
+        lines.append(
+            f"Motion, without flow labels: {len(m.objects)} objects the coarse stage or the "
+            f"model calls dynamic, each registered rigidly onto t+1; {m.short} of their "
+            f"{m.points} points are left more than {m.threshold_m:g} m short of the fit "
+            f"({m.unverified} points of objects without a fit; "
+            "semanticflow_core/eval/motion.py)."
+        )
+        lines += [f"- worst: {o.describe()}" for o in m.worst(3)]
     if state.prediction is None:
         lines.append("_No checkpoint: the model, its losses and its flow are not shown._")
     groups: dict[str, list[tuple[str, float]]] = {}

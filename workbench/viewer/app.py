@@ -323,6 +323,7 @@ class ViewerApp:
         if f0.pose is None:
             lines.append("- no poses in this scene: ego motion is estimated")
         lines += L.harm_lines(self.shown())
+        lines += L.motion_lines(self.shown())
         return "\n".join(lines)
 
     def _set_visible(self, name: str, on: bool) -> None:

@@ -199,6 +199,21 @@ def _pct(x: float) -> str:
     return "n/a" if not np.isfinite(x) else f"{100 * x:.1f} %"
 
 
+def motion_lines(state: FrameState, worst: int = 3) -> list[str]:
+    """The status panel's lines on the frame's motion score (``FrameState.motion``: no
+    flow labels, a prediction and poses; none otherwise): the share of the dynamic
+    objects' points left short of their rigid fit, and the ``worst`` objects."""
+    m = state.motion
+    if m is None:
+        return []
+    out = [
+        f"**motion** ({len(m.objects)} dynamic objects, each fitted rigidly to t+1)",
+        f"- left > {m.threshold_m:g} m short of the fit: {_pct(m.share_short)} of "
+        f"{m.points} points ({m.unverified} points without a fit)",
+    ]
+    return out + [f"- {o.describe()}" for o in m.worst(worst)]
+
+
 def harm_lines(state: FrameState) -> list[str]:
     """The status panel's lines on the frame's harm scores (``FrameState.harm``: no flow
     labels, a prediction and poses); without them, why there are none (no lines when the
