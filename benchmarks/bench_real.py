@@ -17,6 +17,11 @@ poses, the sensor pose and the stored ego motion move with it; the scene's groun
 and flow labels stay). Targets: the network's BS ≤ 0.01 at every shift, and its FD ≤
 ICP-Flow-style's FD in the same run (at every shift).
 
+Motion (both): the ground-truth-free motion score of :mod:`semanticflow_core.eval.motion`,
+the share of the points of the objects the coarse stage or the model calls dynamic that
+the flow leaves more than 0.2 m short of each object's rigid fit to t+1, per method, with
+the worst objects. On AV2 it stands beside the FD it stands in for.
+
 Usage: python benchmarks/bench_real.py [--checkpoint checkpoints/tiny.pt] [--frames 20:29]
     [--kitti SEQ_DIR] [--av2 LOG_DIR]
 """
@@ -70,6 +75,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
     from semanticflow_core.data.kitti import convert_kitti
     from semanticflow_core.data.scene_range import parse_frames
     from semanticflow_core.eval.harm import HarmConfig, pair_harm, pool_harm
+    from semanticflow_core.eval.motion import MotionConfig, pair_motion, pool_motion
     from semanticflow_core.model.gate import GateConfig
     from semanticflow_core.model.infer import gated_flow, predict_pair, refined_flow
     from semanticflow_core.model.refine import RefineConfig
@@ -84,6 +90,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
             pairs = parse_frames(frames, scene.num_pairs, "--frames")
             labels = list(label_scene(scene, CoarseConfig()))
             per: dict[str, list] = {m: [] for m in METHODS}
+            mot: dict[str, list] = {m: [] for m in METHODS}
             for i in pairs:
                 pair = scene.pair(i)
                 f0, f1 = pair.frame0, pair.frame1
@@ -98,8 +105,11 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
                     "icpflow": (icp_flow(f0.points, f1.points, pair.ego_motion, g0, g1), None),
                 }
                 ego = pair.ego_flow()
+                lab0, lab1 = labels[i], labels[i + 1]
                 for m, (flow, inst) in flows.items():
                     per[m].append(pair_harm(f0.points, flow, ego, g0, psi, inst, hcfg))
+                    mot[m].append(pair_motion(f0.points, f1.points, flow, ego, g0, g1,
+                                              lab0.cluster, lab1.dufo, inst))  # fmt: skip
     t = hcfg.harm_threshold_m
     header = ["pair", "points", "median d (m)", f"p{hcfg.high_percentile:g} d (m)"]
     header += [f"d > {x:g} m" for x in hcfg.deviation_thresholds_m]
@@ -142,6 +152,8 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
     else:
         print("\nKITTI: no predicted moving instance lies mostly on points ψ calls static")
     held = [k for k, i in enumerate(pairs) if i in HELD_OUT]
+    motion_table(f"KITTI {seq.name}, pairs {pairs.start}..{pairs.stop - 1}", mot, list(pairs),
+                 held, pool_motion, MotionConfig())  # fmt: skip
     if not held:
         print("\nKITTI target: not scored (--frames selects none of the pairs 20..28)")
         return
@@ -155,6 +167,34 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
         f"SF verified {_pct(share['semanticflow_verified'])}, "
         f"SF + rigid {_pct(share['semanticflow_rigid'])}, ICP-Flow {_pct(share['icpflow'])}"
     )
+
+
+def motion_table(what: str, mot: dict, pair_ids: list, held: list, pool, mcfg) -> None:
+    """The motion score per method, pooled (and on the held-out pairs ``held``, indices
+    into ``pair_ids``), and the worst objects of the raw network."""
+    pooled = {m: pool(mot[m], mcfg, pair_ids) for m in mot}
+    rows = []
+    for m, p in pooled.items():
+        h = pool([mot[m][k] for k in held], mcfg) if held else None
+        rows.append([METHODS.get(m, m), len(p.objects), p.points, p.share_short,
+                     p.unverified, "n/a" if h is None else h.share_short])  # fmt: skip
+    table(
+        f"{what}: motion without flow labels, share of the dynamic objects' points left "
+        f"> {mcfg.short_threshold_m:g} m short of their rigid fit to t+1",
+        ["method", "objects", "fitted points", "share short", "unverified points",
+         "held-out share short"],
+        rows,
+    )  # fmt: skip
+    worst = pooled["semanticflow"].worst(8)
+    if worst:
+        table(
+            f"{what}: the raw network's worst objects",
+            ["pair", "source", "id", "points", "fit (m)", "predicted (m)", "gap (m)", "short",
+             "x, y (m)"],
+            [[o.pair, o.source, o.object_id, o.points, o.fitted_motion_m,
+              o.predicted_motion_m, o.gap_m, o.short, f"{o.x_m:.1f}, {o.y_m:.1f}"]
+             for o in worst],
+        )  # fmt: skip
 
 
 def shifted_scene(src: Path, out: Path, dz: float) -> Path:
@@ -186,11 +226,13 @@ def av2(log: Path, model, cfg, name: str) -> None:
     from semanticflow_core.bench.run import run_bench
     from semanticflow_core.data.av2 import convert_av2
 
-    methods = ["ego", "icpflow", "semanticflow", "semanticflow_gated", "semanticflow_verified"]
+    methods = ["ego", "icpflow", "semanticflow", "semanticflow_rigid", "semanticflow_gated",
+               "semanticflow_verified"]  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "av2.h5"
         convert_av2(log, base)
         runs = {0.0: {r.name: r.row() for r in run_bench([base], methods, model, cfg)}}
+        av2_motion(base, model, cfg)
         for dz in SHIFTS_M:
             scene = shifted_scene(base, Path(tmp) / f"av2_{dz:+g}.h5", dz)
             runs[dz] = {r.name: r.row() for r in run_bench([scene], methods, model, cfg)}
@@ -203,7 +245,7 @@ def av2(log: Path, model, cfg, name: str) -> None:
             for m in methods
         ],
     )
-    shift_cols = [("semanticflow", "bs"), ("semanticflow", "fd")]
+    shift_cols = [("semanticflow", "bs"), ("semanticflow", "fd"), ("semanticflow_rigid", "fd")]
     shift_cols += [("semanticflow_gated", "bs"), ("semanticflow_gated", "fd")]
     shift_cols += [("semanticflow_verified", "bs"), ("semanticflow_verified", "fd")]
     shift_cols += [("icpflow", "bs"), ("icpflow", "fd"), ("ego", "fd")]
@@ -211,7 +253,15 @@ def av2(log: Path, model, cfg, name: str) -> None:
         "AV2 pair shifted vertically (m): BS and FD (EPE in m)",
         [
             "shift",
-            *("SF BS", "SF FD", "gated BS", "gated FD", "verified BS", "verified FD"),
+            *(
+                "SF BS",
+                "SF FD",
+                "SF + rigid FD",
+                "gated BS",
+                "gated FD",
+                "verified BS",
+                "verified FD",
+            ),
             *("ICP-Flow BS", "ICP-Flow FD", "ego FD"),
         ],
         [[f"{dz:+g}", *(r[m][k] for m, k in shift_cols)] for dz, r in sorted(runs.items())],
@@ -219,6 +269,12 @@ def av2(log: Path, model, cfg, name: str) -> None:
     worst_bs = max(r["semanticflow"]["bs"] for r in runs.values())
     fd_ok = all(r["semanticflow"]["fd"] <= r["icpflow"]["fd"] for r in runs.values())
     worst_gap = max(r["semanticflow"]["fd"] - r["icpflow"]["fd"] for r in runs.values())
+    r_gap = max(r["semanticflow_rigid"]["fd"] - r["icpflow"]["fd"] for r in runs.values())
+    print(
+        f"\nAV2, SF + rigid: worst FD − ICP-Flow FD {r_gap:+.4f} (target ≤ 0: "
+        f"{'met' if r_gap <= 0 else 'MISSED'}); raw FD {rows['semanticflow']['fd']:.4f} "
+        f"(target ≤ 0.15: {'met' if rows['semanticflow']['fd'] <= 0.15 else 'MISSED'})"
+    )
     for m in ("semanticflow_gated", "semanticflow_verified"):
         g_bs = max(r[m]["bs"] for r in runs.values())
         g_gap = max(r[m]["fd"] - r["icpflow"]["fd"] for r in runs.values())
@@ -228,6 +284,47 @@ def av2(log: Path, model, cfg, name: str) -> None:
         f"({'met' if worst_bs <= AV2_BS_TARGET else 'MISSED'}); SF FD ≤ ICP-Flow FD at every "
         f"shift: worst SF − ICP-Flow {worst_gap:+.4f} ({'met' if fd_ok else 'MISSED'})"
     )
+
+
+def av2_motion(path: Path, model, cfg) -> None:
+    """The motion score on the AV2 pair beside its FD (the pair's own flow labels), per
+    method: does the score without labels rank the flows as FD does?"""
+    from semanticflow_core.baselines.icp_flow import icp_flow
+    from semanticflow_core.coarse.config import CoarseConfig
+    from semanticflow_core.coarse.pipeline import label_scene
+    from semanticflow_core.data import open_scene
+    from semanticflow_core.eval.flow import eval_mask
+    from semanticflow_core.eval.motion import MotionConfig, pair_motion, pool_motion
+    from semanticflow_core.model.infer import predict_pair, refined_flow
+    from semanticflow_core.model.refine import RefineConfig
+
+    with open_scene(path) as scene:
+        labels = list(label_scene(scene, CoarseConfig()))
+        pair = scene.pair(0)
+        f0, f1 = pair.frame0, pair.frame1
+        g0, g1 = f0.ground_mask, f1.ground_mask
+        p = predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground)
+        ego = pair.ego_flow()
+        flows = {
+            "semanticflow": (p.flow, p.instance),
+            "semanticflow_rigid": (refined_flow(pair, p, RefineConfig()), p.instance),
+            "icpflow": (icp_flow(f0.points, f1.points, pair.ego_motion, g0, g1), None),
+            "ego": (ego, None),
+            "flow labels": (f0.flow, None),
+        }
+        dyn = pair.dynamic_mask() & eval_mask(f0.points, g0, f0.valid_flow_mask())
+        mot, fd = {}, {}
+        for m, (flow, inst) in flows.items():
+            mot[m] = [pair_motion(f0.points, f1.points, flow, ego, g0, g1, labels[0].cluster,
+                                  labels[1].dufo, inst)]  # fmt: skip
+            fd[m] = float(np.linalg.norm(flow[dyn] - f0.flow[dyn], axis=1).mean())
+    pooled = {m: pool_motion(v, MotionConfig()) for m, v in mot.items()}
+    table(
+        "AV2 pair: the motion score without flow labels beside FD with them",
+        ["method", "objects", "fitted points", "share short", "unverified points", "FD"],
+        [[METHODS.get(m, m), len(p.objects), p.points, p.share_short, p.unverified, fd[m]]
+         for m, p in pooled.items()],
+    )  # fmt: skip
 
 
 def main() -> None:

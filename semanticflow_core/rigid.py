@@ -21,7 +21,7 @@ whatever the caller has (SeFlow's translation, the network's flow).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,10 +119,12 @@ def best_fit(
     iterations: int,
     min_fitness: float,
     polish: bool = False,
+    accept: Callable[[RigidFit], bool] | None = None,
 ) -> RigidFit | None:
     """The best point-to-point ICP fit (module doc) of ``src`` (K, 3) onto ``dst`` (M, 3)
     over ``starts`` (each a (4, 4) transform or a (3,) translation), or None when no fit
-    reaches ``min_fitness``.
+    reaches ``min_fitness`` (and, with ``accept``, none that ``accept`` takes; the polished
+    fit is checked again).
 
     ``polish``: the best fit is then refined point-to-plane (normals of ``dst``), at
     ``max_corr_m`` and at half of it. Point-to-point ICP between two sweeps' different
@@ -147,12 +149,14 @@ def best_fit(
             _reg.ICPConvergenceCriteria(max_iteration=iterations),
         )
         fit = RigidFit(np.asarray(res.transformation).copy(), res.fitness, res.inlier_rmse, k)
-        if fit.fitness < min_fitness:
+        if fit.fitness < min_fitness or (accept is not None and not accept(fit)):
             continue
         if best is None or _better(fit, best):
             best = fit
     if polish and best is not None:
-        best = _polish(s, d, best, max_corr_m, iterations)
+        polished = _polish(s, d, best, max_corr_m, iterations)
+        if accept is None or accept(polished):
+            best = polished
     return best
 
 

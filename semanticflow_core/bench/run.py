@@ -32,7 +32,7 @@ from ..data.frame import FramePair
 from ..data.scene import Scene
 from ..errors import InputError
 from ..eval.evaluate import SegScores
-from ..eval.flow import REGION_PRESETS, FlowScores, eval_mask
+from ..eval.flow import REGION_PRESETS, BucketTable, FlowScores, bucket_table, eval_mask
 from ..eval.objects import dynamic_objects
 from ..eval.scoring import score_pair
 from ..eval.segmentation import binary_counts
@@ -54,6 +54,7 @@ class MethodScores:
     dynamic: object = None
     seg: SegScores | None = None
     seconds: list[float] = field(default_factory=list)
+    buckets: BucketTable | None = None  # the AV2 2024 bucketed EPE's sums, flow methods
 
     def row(self) -> dict:
         out: dict = {
@@ -65,6 +66,8 @@ class MethodScores:
             out.update(
                 {k: s[k] for k in ("bs", "fs", "fd", "three_way")}, dynamic_iou=self.dynamic.iou
             )
+            if self.buckets is not None:  # class -> normalised dynamic EPE (1 = no motion)
+                out["bucketed"] = {c: d for c, (_, d) in self.buckets.scores().items()}
         if self.seg is not None:
             out.update(self.seg.summary())
         return out
@@ -130,6 +133,11 @@ def run_bench(
                         r.flow.add(score_pair(pair, flow, region))
                         thr = region.dynamic_speed_mps * pair.dt_s
                         ego = pair.ego_flow()
+                        cat = f0.category
+                        if cat is None:
+                            cat = np.zeros(f0.num_points, np.uint8)
+                        table = bucket_table(flow, f0.flow, ego, cat, mask, pair.dt_s)
+                        r.buckets = table if r.buckets is None else r.buckets + table
                         r.dynamic = r.dynamic + binary_counts(
                             (np.linalg.norm(flow - ego, axis=1) >= thr)[mask],
                             (np.linalg.norm(f0.flow - ego, axis=1) >= thr)[mask],

@@ -53,6 +53,30 @@ class DynamicConfig(Config):
         hi=0.5,
         step=0.001,
     )
+    ratio_span: int = param(
+        1,
+        "1: the ratio test against t+1 only (eq. 1); k > 1: also against frames t ± k, "
+        "where a walker has moved k times as far (0.13 m a sweep is below τ_r at 10 m in "
+        "one frame, not in four), voting whole clusters (ratio_span_vote; docs/coarse.md)",
+        lo=1,
+        hi=10,
+    )
+    ratio_span_tau: float = param(
+        0.02,
+        "τ_r of the test against frames t ± ratio_span (the smaller ratio where both exist)",
+        lo=0.001,
+        hi=0.5,
+        step=0.001,
+    )
+    ratio_span_vote: float = param(
+        0.6,
+        "a vote cluster with at least this share of its points failing the test against "
+        "t ± ratio_span becomes dynamic whole (ratio_span > 1)",
+        lo=0.0,
+        hi=1.0,
+        step=0.05,
+        lo_open=True,
+    )
     combine: str = param(
         "or",
         "how DUFOMap and the ratio test combine: or, and, dufomap, ratio",

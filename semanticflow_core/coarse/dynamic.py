@@ -87,13 +87,21 @@ def combine(dufo: np.ndarray | None, ratio: np.ndarray | None, how: str) -> np.n
 
 
 def vote(
-    points: np.ndarray, psi: np.ndarray, cfg: DynamicConfig, dufo: np.ndarray | None = None
+    points: np.ndarray,
+    psi: np.ndarray,
+    cfg: DynamicConfig,
+    dufo: np.ndarray | None = None,
+    far: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Spread ψ over DBSCAN clusters of ``points`` (non-ground). Returns (ψ, cluster ids).
 
     A cluster is dynamic whole when at least ``vote_ratio`` of it is in ψ and, when
     ``dufo`` is given, it holds at least ``vote_min_dufomap`` DUFOMap points or at least
-    ``vote_ratio_alone`` of it is in ψ; otherwise it is static whole.
+    ``vote_ratio_alone`` of it is in ψ; or when at least ``ratio_span_vote`` of it fails
+    the ratio test against t ± ratio_span (``far``); otherwise it is static whole. The
+    span test votes whole clusters only: point by point it flags the edges the ego's own
+    motion hides and reveals (5.7 % of KITTI's non-ground points, against 2.9 %), a
+    walker's cluster fails it nearly whole.
     """
     if cfg.vote_ratio <= 0 or len(points) == 0:
         return psi, np.full(len(points), -1)
@@ -108,6 +116,9 @@ def vote(
         if dufo is not None:
             seeded = np.bincount(labels[ok], weights=dufo[ok], minlength=n) >= cfg.vote_min_dufomap
             dynamic &= seeded | (share >= cfg.vote_ratio_alone)
+        if far is not None:
+            far_share = np.bincount(labels[ok], weights=far[ok], minlength=n) / size
+            dynamic |= far_share >= cfg.ratio_span_vote
         out[ok] = dynamic[labels[ok]]
     return out, labels
 
@@ -125,18 +136,21 @@ def coarse_psi(
     cfg: DynamicConfig,
     trace: Trace | None = None,
     frame: int | None = None,
+    ratio_far: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) bool ψ for a frame from DUFOMap's flags and the ratio values (non-ground only).
 
     ``dufo`` and ``ratio`` are over the non-ground points, in order; ``ratio`` is None
-    without a next frame.
+    without a next frame. ``ratio_far`` (``ratio_span`` > 1) are the ratio values against
+    frame t ± ratio_span; a point passing either test passes the ratio test.
     """
     ng = ~ground
     keep = in_range(points[ng], cfg)
     ratio_flag = None if ratio is None else ratio > cfg.ratio_tau
+    far = None if ratio_far is None else (ratio_far > cfg.ratio_span_tau) & keep
     raw = combine(dufo, ratio_flag, cfg.combine) & keep
     voted, vote_labels = vote(
-        points[ng], raw, cfg, dufo & keep if cfg.combine in ("or", "and", "dufomap") else None
+        points[ng], raw, cfg, dufo & keep if cfg.combine in ("or", "and", "dufomap") else None, far
     )
     voted &= keep
     psi = np.zeros(len(points), dtype=bool)
@@ -147,6 +161,8 @@ def coarse_psi(
         if ratio is not None:
             trace.put("coarse/dynamic", "ratio", full(ratio.astype(np.float32)), frame)
             trace.put("coarse/dynamic", "ratio_test", full(ratio_flag), frame)
+        if far is not None:
+            trace.put("coarse/dynamic", "ratio_span_test", full(far), frame)
         trace.put("coarse/dynamic", "combined", full(raw), frame)
         trace.put("coarse/dynamic", "vote_clusters", full(vote_labels + 1), frame)
         trace.put("coarse/dynamic", "psi", psi, frame)

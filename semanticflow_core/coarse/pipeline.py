@@ -170,8 +170,9 @@ def label_scene(
         elif i >= 1:  # the last frame looks back instead: R⁻¹ into t−1
             prev_w = window[i - 1]
             ratio = ratio_values(f.points[ng], inv_se3(init[i - 1]), prev_w.frame.points)
+        far = _far_ratio(scene, i, f.points[ng], poses, cfg.dynamic.ratio_span)
         c.lap("ratio")
-        psi = coarse_psi(f.points, g, flags, ratio, cfg.dynamic, trace, f.timestamp_ns)
+        psi = coarse_psi(f.points, g, flags, ratio, cfg.dynamic, trace, f.timestamp_ns, far)
         c.lap("vote")
         raw = np.zeros(f.num_points, np.int32)
         raw[psi] = cluster_points(f.points[psi], cfg.cluster)
@@ -185,6 +186,25 @@ def label_scene(
         if progress:
             progress(i + 1, n)
     yield _finish(window, n - 1, init, has_poses, cfg, trace)
+
+
+def _far_ratio(
+    scene: Scene, i: int, points: np.ndarray, poses: list[np.ndarray], span: int
+) -> np.ndarray | None:
+    """The ratio values of frame ``i``'s ``points`` against frames i + k and i − k, the
+    smaller of the two, with k = ``span`` or as many frames as the scene has on the
+    nearer side; None for span 1 or fewer than 2 frames on either side. Both sides: a
+    static object the ego passes is hidden or revealed on one side only (a parked car
+    8 m away failed the one-sided test whole), a mover fails both."""
+    k = min(span, i, len(scene) - 1 - i)
+    if span <= 1 or k < 2:
+        return None
+    out = None
+    for j in (i + k, i - k):
+        motion = inv_se3(poses[j]) @ poses[i]  # frame i's coordinates into frame j's
+        r = ratio_values(points, motion, scene.frame(j).points)
+        out = r if out is None else np.minimum(out, r)
+    return out
 
 
 def chain_pose(prev: np.ndarray | None, motions: list[np.ndarray]) -> np.ndarray:

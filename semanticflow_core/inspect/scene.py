@@ -28,7 +28,9 @@ def load_setup(path: str | Path, device: str = "cpu", preset: str | None = None)
     from ..train.checkpoint import load_model
 
     model, cfg, _ = load_model(path, device, preset)
-    return ModelSetup(model, cfg.inference_crop_m, cfg.data.remove_ground, cfg.loss, device, cfg.seed)
+    return ModelSetup(
+        model, cfg.inference_crop_m, cfg.data.remove_ground, cfg.loss, device, cfg.seed
+    )
 
 
 def inspect_scene(

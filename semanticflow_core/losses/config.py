@@ -18,11 +18,17 @@ class LossConfig(Config):
     dynamic_chamfer: float = param(1.0, "weight of the dynamic chamfer loss", lo=0.0, hi=100.0)
     static: float = param(1.0, "weight of the static flow loss", lo=0.0, hi=100.0)
     cluster: float = param(1.0, "weight of the cluster flow loss", lo=0.0, hi=100.0)
+    cluster_balance: bool = param(
+        False,
+        "every cluster weighs the same in the cluster loss, not every point (beyond "
+        "SeFlow): a walker's 60 points pull as hard as a close car's 1,000",
+    )
     cluster_target: str = param(
         "seflow",
         "the cluster loss's targets: seflow (one translation per cluster, SeFlow eqs. 8-11) "
-        "or rigid (each cluster's ICP fit to t+1, beyond the paper; losses/rigid_targets.py)",
-        choices=("seflow", "rigid"),
+        "or rigid (each cluster's ICP fit to t+1, beyond the paper; losses/rigid_targets.py), "
+        "or rigid_plane (the same fit polished point-to-plane, which a close car needs)",
+        choices=("seflow", "rigid", "rigid_plane"),
     )
     bf: float = param(1.0, "weight of L_BF", lo=0.0, hi=100.0)
     rigid: float = param(1.0, "weight of L_Rigid", lo=0.0, hi=100.0)

@@ -41,6 +41,12 @@ class RigidTargetConfig(Config):
     iterations: int = param(30, "ICP iterations per start", lo=1, hi=1000)
     min_fitness: float = param(0.5, "least ICP fitness to accept a fit", lo=0.0, hi=1.0)
     min_points: int = param(10, "least points of a cluster (and of t+1 near it)", lo=3, hi=10**6)
+    polish: bool = param(
+        False,
+        "polish the best fit point-to-plane (rigid.best_fit): point-to-point ICP leaves a "
+        "close car's target about 0.2 m short of its motion (the AV2 pair's car at 5 m: "
+        "0.64 of 0.82 m, and the model learnt 0.64; docs/experiments/2026-12-24-what-moves.md)",
+    )
 
 
 def rigid_cluster_targets(
@@ -72,7 +78,9 @@ def rigid_cluster_targets(
         shift = centroid_start(src, dst, dyn1[near], cfg.min_points)
         if shift is not None:
             starts.append(shift)
-        best = best_fit(src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness)
+        best = best_fit(
+            src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, cfg.polish
+        )
         if best is not None:
             target[sel] = best.apply(src) - pc0[sel]
             has[sel] = True

@@ -18,7 +18,7 @@ from ..trace import Trace
 from .common import LossTerm
 from .config import LossConfig
 from .neighbourhoods import SmcGraph, smc_graph, smc_neighbourhoods
-from .rigid_targets import rigid_cluster_targets
+from .rigid_targets import RigidTargetConfig, rigid_cluster_targets
 from .seflow import (
     chamfer_loss,
     cluster_flow_loss,
@@ -84,7 +84,9 @@ def loss_terms(
         target, has = x.cluster_target, x.cluster_has
         if target is None or has is None:
             target, has = cluster_flow_targets(x, cfg)
-        out["cluster"] = cluster_flow_loss(flow, target, has)
+        out["cluster"] = cluster_flow_loss(
+            flow, target, has, x.cluster0 if cfg.cluster_balance else None
+        )
     if cfg.bf:
         out["bf"] = balanced_focal_loss(
             logits, x.foreground, cfg.focal_alpha, cfg.focal_gamma, cfg.focal_beta
@@ -107,7 +109,8 @@ def cluster_flow_targets(x: LossInputs, cfg: LossConfig) -> tuple[Tensor, Tensor
     if cfg.cluster_target == "seflow":
         return cluster_targets(x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
     arrays = (a.detach().cpu().numpy() for a in (x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1))
-    target, has = rigid_cluster_targets(*arrays)
+    polish = cfg.cluster_target == "rigid_plane"
+    target, has = rigid_cluster_targets(*arrays, RigidTargetConfig(polish=polish))
     return torch.from_numpy(target).to(x.pc0.device), torch.from_numpy(has).to(x.pc0.device)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ..config import Config, param
@@ -94,8 +95,15 @@ class ModelConfig(Config):
         return self.grid_cells(self.range_m)
 
     def eval_range_m(self) -> float:
-        """The grid's half width at inference: ``infer_range_m``, else ``range_m``."""
-        return self.infer_range_m or self.range_m
+        """The grid's half width at inference: ``infer_range_m`` rounded up to ``range_m``
+        plus a whole number of the encoder's coarsest cells, else ``range_m``. The grid
+        starts at −half width, so any other width moves every pillar's boundaries against
+        the points and the network sees other pillars: a 35.2 m grid gave the AV2 pair's
+        close car 0.58 m where the 32 m one gave 0.64."""
+        if not self.infer_range_m or self.infer_range_m <= self.range_m:
+            return self.range_m
+        step = self.voxel_m * 2 ** (len(self.encoder_channels) - 1)
+        return self.range_m + math.ceil((self.infer_range_m - self.range_m) / step - 1e-9) * step
 
     def grid_cells(self, range_m: float) -> int:
         """BEV cells per side of a grid of half width ``range_m`` (see grid_size)."""

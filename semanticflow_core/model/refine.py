@@ -8,11 +8,13 @@ and the shifts of its ego-moved centroid onto the centroids of the t+1 objects n
 that hold moving points (points of t+1 that no ego-moved point of t
 explains; the seed ICP-Flow and the rigid cluster targets use), polished point-to-plane
 (``polish`` of :func:`..rigid.best_fit`). The best fit replaces the
-instance's flow when it holds (fitness at least ``min_fitness``), however far it is from
-the network's flow: the network's error is what this is for (a car given 0.3 m of its
-1.1 m), so there is no cap on the change. What the network calls static (instance 0, or
-an instance moving less than ``min_motion_m``) keeps the network's flow. The raw network
-is what the paper's targets are about; this is an option on top.
+instance's flow when it holds (fitness at least ``min_fitness``): the network's error is
+what this is for (a car given 0.3 m of its 1.1 m), so there is no fixed cap on the
+change, only a plausibility rule relative to the network's own motion
+(``max_change_ratio``: scaling it is allowed, jumping onto a neighbour is not). What the
+network calls static (instance 0, or an instance moving less than ``min_motion_m``)
+keeps the network's flow. The raw network is what the paper's targets are about; this
+is an option on top.
 """
 
 from __future__ import annotations
@@ -60,6 +62,16 @@ class RefineConfig(Config):
     max_corr_m: float = param(0.3, "ICP correspondence distance (m)", lo=0.01, hi=5.0)
     iterations: int = param(30, "ICP iterations per start", lo=1, hi=1000)
     min_fitness: float = param(0.5, "least ICP fitness to accept the fit", lo=0.0, hi=1.0)
+    polish: bool = param(True, "polish the best fit point-to-plane (rigid.best_fit)")
+    max_change_ratio: float = param(
+        1.5,
+        "a fit whose mean motion beyond the ego's differs from the network's by more than "
+        "this many times the network's (plus max_corr_m) is refused: it may scale the "
+        "network's motion (0.64 -> 0.82 m, 0.75 -> 1.5 m), not jump to a neighbour 3 m "
+        "away against the network's 0.7 m (a validation cyclist)",
+        lo=0.0,
+        hi=100.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -102,7 +114,16 @@ def refine_rigid(
         shifts = object_centroid_starts(comp, dst, moving1[near], cfg.object_eps_m, cfg.min_points)
         # the network first: in a tie (a flank, a wall) its flow is kept
         starts = [kabsch(src, moved), ego_T, np.eye(4), *(shifted(ego_T, v) for v in shifts)]
-        fit = best_fit(src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, True)
+        net = (moved - comp).mean(0)  # the network's mean motion beyond the ego's
+        limit = cfg.max_corr_m + cfg.max_change_ratio * float(np.linalg.norm(net))
+
+        def plausible(f, src=src, comp=comp, net=net, limit=limit) -> bool:
+            return float(np.linalg.norm((f.apply(src) - comp).mean(0) - net)) <= limit
+
+        fit = best_fit(
+            src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, cfg.polish,
+            plausible,
+        )  # fmt: skip
         if fit is not None:
             out[sel] = fit.apply(src) - src
             refined.append(int(k))

@@ -316,8 +316,10 @@ def initial_weights(cfg: TrainConfig) -> dict[str, torch.Tensor]:
     theirs = checkpoint_config(state, cfg.init).model
     # where heights are measured from changes no weight's shape: a tiny.pt made with raw
     # ego z starts a run that measures them from the ground (on the simulator's scenes,
-    # whose ground is at z = 0, the two read the same)
-    if dataclasses.replace(theirs, height_ref=cfg.model.height_ref) != cfg.model:
+    # whose ground is at z = 0, the two read the same); nor does the inference grid's width
+    mine = cfg.model
+    same = dataclasses.replace(theirs, height_ref=mine.height_ref, infer_range_m=mine.infer_range_m)
+    if same != mine:
         raise InputError(cfg.init, "its network is not the one this run trains (--init)")
     return state["model"]
 

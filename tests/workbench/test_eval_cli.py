@@ -143,6 +143,14 @@ def test_bench_runs_every_method_on_the_same_frames(sim_scene, tmp_path):
     assert rows["icpflow"]["fd"] < rows["ego"]["fd"]
     assert rows["coarse"]["f1"] > rows["dbscan"]["f1"]  # dbscan also segments static things
     assert "Table 1: scene flow" in res.stdout and "Table 2: instance segmentation" in res.stdout
+    # Table 1b, per class: the ego flow predicts no motion, normalised dynamic EPE 1 exactly
+    ego_b = rows["ego"]["bucketed"]
+    assert ego_b["CAR"] == pytest.approx(1.0) and ego_b["MEAN"] == pytest.approx(1.0)
+    assert rows["icpflow"]["bucketed"]["CAR"] < 1.0
+    table1b = res.stdout.split("Table 1b")[1].split("Table 2")[0]
+    head = "| method | BACKGROUND | CAR | OTHER_VEHICLES | PEDESTRIAN | WHEELED_VRU | MEAN |"
+    assert head in table1b
+    assert "| ego | n/a | 1.000 |" in table1b
     _one_line_error(run("bench", "--data", sim_scene, "--methods", "magic"), "unknown: magic")
     _one_line_error(
         run("bench", "--data", sim_scene, "--methods", "semanticflow"), "needs --checkpoint"
@@ -277,3 +285,28 @@ def test_eval_scene_without_poses_or_flow_labels_is_one_line_error(tmp_path):
     _one_line_error(
         run("eval", pred, "--gt", scene), "bare.h5", "neither flow ground truth nor poses"
     )
+
+
+def test_eval_without_flow_labels_prints_the_motion_score(sim_scene, tmp_path):
+    """A prediction that gives every mover the ego flow: eval's motion section finds the
+    movers' rigid fits and reports their points left short, worst first."""
+    import h5py
+
+    from tests.conftest import strip_flow_labels
+
+    bare = strip_flow_labels(sim_scene, tmp_path / "bare.h5")
+    assert run("label", bare).returncode == 0
+    pred = tmp_path / "pred.h5"
+    with open_scene(sim_scene) as s, h5py.File(pred, "w") as f:
+        for pair in s.pairs():
+            g = f.create_group(str(pair.frame0.timestamp_ns))
+            g.create_dataset("flow", data=pair.ego_flow().astype(np.float32))
+            g.create_dataset("label", data=dynamic_objects(pair))
+    res = run("eval", pred, "--gt", bare, "--json", tmp_path / "m.json")
+    assert res.returncode == 0, res.stderr
+    assert "motion without flow labels (3 pairs)" in res.stdout
+    assert "worst objects (most points left short)" in res.stdout
+    m = json.loads((tmp_path / "m.json").read_text())["motion"]["pooled"]
+    assert m["pairs"] == 3 and m["short"] > 0.5 * m["points"] > 0
+    worst = m["worst"][0]
+    assert worst["fitted_motion_m"] > 0.3 and worst["predicted_motion_m"] < 1e-3

@@ -222,6 +222,17 @@ def bench(args: argparse.Namespace) -> int:
                 f"| {r['method']} | {_f(r['bs'])} | {_f(r['fs'])} | {_f(r['fd'])} | "
                 f"{_f(r['three_way'])} | {_f(r['dynamic_iou'], 3)} | {r['ms_per_frame']:.0f} |"
             )
+    bucketed = [r for r in flow if "bucketed" in r]
+    if bucketed:
+        classes = list(bucketed[0]["bucketed"])
+        print("\nTable 1b: bucketed normalised dynamic EPE (AV2 2024) per class: the EPE of "
+              "moving points over their speed, averaged over speed buckets; 1 = no motion "
+              "predicted, n/a = no moving point of the class\n")  # fmt: skip
+        print("| method | " + " | ".join(classes) + " |")
+        print("|---|" + "---:|" * len(classes))
+        for r in bucketed:
+            cells = " | ".join(_f(_finite(r["bucketed"][c]), 3) for c in classes)
+            print(f"| {r['method']} | {cells} |")
     if seg:
         print("\nTable 2: instance segmentation of moving objects (IoU ≥ 0.5)\n")
         print("| method | AP | PQ | F1 | precision | recall | mIoU | RI | ms/frame |")
@@ -259,6 +270,12 @@ def bench(args: argparse.Namespace) -> int:
             )
         print(f"\ntables: {args.json}")
     return 2 if broken else 0
+
+
+def _finite(v):
+    import math
+
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
 
 def _by_preset(rows: list[dict]) -> dict[str, list[dict]]:

@@ -388,3 +388,18 @@ def test_presets_are_the_ablation_rows_and_the_total_sums_weighted_terms():
     assert torch.allclose(total(terms, cfg), want)
     for t in terms.values():
         assert t.per_point.shape == (300,)
+
+
+def test_balanced_cluster_loss_weighs_each_cluster_alike():
+    """A one-point cluster 1 m off and a three-point cluster on target: per point the
+    loss is 1/4, per cluster (cluster_balance) (1 + 0) / 2; the points without a target
+    count in neither."""
+    flow = torch.zeros(5, 3)
+    target = torch.zeros(5, 3)
+    target[0, 0] = 1.0
+    has = torch.tensor([True, True, True, True, False])
+    cluster = torch.tensor([7, 2, 2, 2, 0])
+    assert float(cluster_flow_loss(flow, target, has).value) == pytest.approx(0.25)
+    balanced = cluster_flow_loss(flow, target, has, cluster)
+    assert float(balanced.value) == pytest.approx(0.5)
+    assert balanced.per_point.tolist()[:4] == pytest.approx([2.0, 0.0, 0.0, 0.0])

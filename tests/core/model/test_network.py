@@ -125,3 +125,35 @@ def test_trace_of_losses():
     stage = trace.stage("loss", 7)
     for name, t in terms.items():
         assert stage[name].shape == (200,) and float(stage[f"{name}_value"]) == float(t.value)
+
+
+def test_a_wider_grid_at_inference_keeps_the_pillars_and_sees_to_35_m():
+    """Issue 36, item 3: ``infer_range_m`` widens the grid in eval mode only, by whole
+    coarsest cells (35 m -> 35.6 m), so every pillar keeps its boundaries and the same
+    weights give nearly the same flow away from the old border (GroupNorm's statistics
+    are over the whole grid, so the empty ring moves them a little); a point at 34 m gets
+    its own."""
+    wide_cfg = dataclasses.replace(CFG, infer_range_m=35.0)
+    assert wide_cfg.eval_range_m() == pytest.approx(35.6) and CFG.eval_range_m() == 32.0
+    assert dataclasses.replace(CFG, infer_range_m=33.2).eval_range_m() == pytest.approx(33.2)
+    torch.manual_seed(0)
+    net = SemanticFlowNet(CFG)
+    torch.nn.init.normal_(net.flow_head.weight, std=0.5)  # a flow that depends on the input
+    wide = SemanticFlowNet(wide_cfg)
+    wide.load_state_dict(net.state_dict())
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-34, 34, (4000, 3)).astype(np.float32)
+    pts[:, 2] = rng.uniform(0, 2, 4000)
+    p0 = torch.from_numpy(pts)
+    x = ModelBatch(p0, torch.zeros(4000, dtype=torch.long), p0 + 0.3,
+                   torch.zeros(4000, dtype=torch.long), torch.eye(4)[None])  # fmt: skip
+    with torch.no_grad():
+        net.eval(), wide.eval()
+        a, b = net(x).flow, wide(x).flow
+        wide.train()
+        assert wide.grid() == (32.0, CFG.grid_size)  # training keeps its grid and its speed
+    inner = torch.from_numpy((np.abs(pts[:, :2]) < 32 - CFG.receptive_field_m()).all(1))
+    assert inner.sum() > 500
+    assert (a[inner] - b[inner]).abs().max() < 0.02 < (a - x.ego_flow()).abs().max()
+    with pytest.raises(InputError, match="absolute_xy"):
+        dataclasses.replace(CFG, infer_range_m=35.0, absolute_xy=True)

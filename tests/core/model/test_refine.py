@@ -78,3 +78,23 @@ def test_half_the_motion_is_refined_to_the_whole_1p5_m():
     err = np.linalg.norm(out.flow[label == 1] - [1.5, 0.0, 0.0], axis=1)
     assert err.max() < 0.05
     np.testing.assert_array_equal(out.flow[label != 1], flow[label != 1])
+
+
+def test_a_fit_far_from_the_networks_motion_is_refused():
+    """The plausibility rule: a fit may scale the network's motion, not jump. The same
+    car moved 3 m while the network says 0.2 m: 3 m is beyond 0.3 + 1.5 × 0.2 m, so the
+    network's flow stays (it would take a neighbour 3 m away for the car); with the rule
+    relaxed the fit is taken."""
+    rng = np.random.default_rng(5)
+    car0, car1 = _car(rng, 600), _resampled_car(rng, 3.0)
+    pc0, pc1 = car0.astype(np.float32), car1.astype(np.float32)
+    label = np.ones(600, int)
+    flow = np.zeros((600, 3), np.float32)
+    flow[:, 0] = 0.2
+    out = refine_rigid(pc0, pc1, flow, label, np.zeros_like(flow))
+    assert out.refined.size == 0
+    np.testing.assert_array_equal(out.flow, flow)
+    loose = refine_rigid(pc0, pc1, flow, label, np.zeros_like(flow),
+                         cfg=RefineConfig(max_change_ratio=20.0))  # fmt: skip
+    assert loose.refined.tolist() == [1]
+    assert np.abs(loose.flow[:, 0] - 3.0).max() < 0.05
