@@ -169,6 +169,38 @@ def test_the_blueprint_shows_the_harm_scores():
     harm, plain = views(default_blueprint(harm=True)), views(default_blueprint())
     assert E.HARM in {str(v.origin) for v in harm.values()}
     assert f"{E.HARM}/share" in {str(v.origin) for v in harm.values()}
+    assert f"{E.MOTION}/share_short" in {str(v.origin) for v in harm.values()}
     assert "Flow EPE (m)" in plain and "Flow EPE (m)" not in harm
     assert not any(str(v.origin).startswith(E.HARM) for v in plain.values())
     assert "Losses" in harm and "Losses" not in views(default_blueprint(harm=True, losses=False))
+
+
+def test_motion_scalars_are_motion_py_figures(logged):
+    """``metrics/motion/...`` is eval/motion.py's score of the files' flow and instances
+    with the sidecar's clusters of t and ψ of t+1, and the frame's document lists the
+    worst objects."""
+    from semanticflow_core.eval.motion import pair_motion
+    from semanticflow_core.inspect.harm_view import motion_metrics
+
+    rec, scene, labels, pred = logged
+    for i in FRAMES:
+        with open_scene(scene) as s, h5py.File(pred) as f:
+            pair = s.pair(i)
+            f0, f1 = pair.frame0, pair.frame1
+            g = f[str(f0.timestamp_ns)]
+            lab = open_labels(labels, s)
+            l0, l1 = lab.frame(i, f0.num_points), lab.frame(i + 1, f1.num_points)
+            m = pair_motion(f0.points, f1.points, g["flow"][()], pair.ego_flow(), f0.ground_mask,
+                            f1.ground_mask, l0.cluster, l1.dufo, g["instance"][()])  # fmt: skip
+        want = motion_metrics(m)
+        assert want["motion/objects"] == len(m.objects) > 0
+        for key, value in want.items():
+            if not np.isfinite(value):
+                assert not rec.at(E.metric(key), frame=i)
+                continue
+            got = rec.one(E.metric(key), frame=i).array("Scalars:scalars")[0]
+            assert got == pytest.approx(value, rel=1e-6, abs=1e-9), key
+        doc = str(rec.one(E.DOC, frame=i).components["TextDocument:text"])
+        assert f"Motion, without flow labels: {len(m.objects)} objects" in doc
+        for o in m.worst(3):
+            assert o.describe() in doc

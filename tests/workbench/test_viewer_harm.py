@@ -10,6 +10,7 @@ import pytest
 
 from semanticflow_core.data import open_scene
 from semanticflow_core.eval.harm import pair_harm
+from semanticflow_core.eval.motion import pair_motion
 from semanticflow_core.inspect import load_setup
 from semanticflow_core.sim import LidarConfig, SimConfig, simulate_scene
 from tests.conftest import strip_flow_labels
@@ -68,6 +69,13 @@ def test_residual_colours_and_harm_status_without_flow_labels(scenes):
             )
             assert f"predicted instances on ψ-static points: {len(h.instances)}" in text
             assert "| harm/median |" in app.metrics_panel.content
+            # and the motion score, as eval/motion.py scores it with the same labels
+            m = pair_motion(f0.points, pair.frame1.points, st.prediction.flow, pair.ego_flow(),
+                            f0.ground_mask, pair.frame1.ground_mask, st.labels.cluster,
+                            st.labels1.dufo, st.prediction.instance)  # fmt: skip
+            assert f"**motion** ({len(m.objects)} dynamic objects" in text
+            assert f"short of the fit: {100 * m.share_short:.1f} % of {m.points} points" in text
+            assert "| motion/share_short |" in app.metrics_panel.content
         app.colour_by.value = "instance"
 
 
