@@ -1,6 +1,7 @@
-"""Real data, do no harm: a checkpoint on KITTI sweeps (poses, no flow labels) and the
-Argoverse 2 pair (flow labels) of ``../shared/data``. The shipped tiny.pt trained on
-KITTI frames 0–19 and the AV2 pair; frames 20–29 are held out.
+"""Real data, do no harm, and move what moves: a checkpoint on KITTI sweeps (poses, no
+flow labels) and the Argoverse 2 pair (flow labels) of ``../shared/data``. The shipped
+tiny.pt trained on KITTI frames 0–19; frames 20–29 are held out, and the AV2 pair is the
+validation pair for moving objects, never trained on.
 
 KITTI: the harm scores of :mod:`semanticflow_core.eval.harm` per pair and pooled, for the
 network raw, gated (``infer --gate foreground`` and ``verified``), rigidly refined

@@ -28,12 +28,42 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from .config import Config, param
+
 _reg = o3d.pipelines.registration
 
 #: Two fits whose fitness differs by less than this are equally good: the lower RMSE wins.
 FITNESS_TIE = 0.02
 #: In such a tie, a later start wins only with an RMSE lower by more than this share.
 RMSE_TIE = 0.2
+
+
+@dataclass(frozen=True)
+class RigidSearchConfig(Config):
+    """Where one object's fit onto t+1 is searched, its centroid starts, when it holds
+    (what ``--refine rigid`` and the motion score share)."""
+
+    search_m: float = param(
+        3.0,
+        "t+1's points this far around the object (ego-moved and where the flow put it) "
+        "are its candidates (m; real cars move up to 3 m a sweep)",
+        lo=0.1,
+        hi=20.0,
+    )
+    moving_gap_m: float = param(
+        0.3,
+        "a point of t+1 this far from every ego-moved point of t is moving: it seeds the "
+        "centroid starts (m)",
+        lo=0.01,
+        hi=5.0,
+    )
+    object_eps_m: float = param(
+        0.8, "t+1's candidates within this of each other are one object (m)", lo=0.05, hi=5.0
+    )
+    max_corr_m: float = param(0.3, "ICP correspondence distance (m)", lo=0.01, hi=5.0)
+    iterations: int = param(30, "ICP iterations per start", lo=1, hi=1000)
+    min_fitness: float = param(0.5, "least ICP fitness for a fit to hold", lo=0.0, hi=1.0)
+    polish: bool = param(True, "polish the best fit point-to-plane (best_fit)")
 
 
 @dataclass(frozen=True)
@@ -158,6 +188,34 @@ def best_fit(
         if accept is None or accept(polished):
             best = polished
     return best
+
+
+def fit_object(
+    src: np.ndarray,
+    dst: np.ndarray,
+    starts: Sequence[np.ndarray],
+    cfg: RigidSearchConfig,
+    accept: Callable[[RigidFit], bool] | None = None,
+) -> RigidFit | None:
+    """:func:`best_fit` with ``cfg``'s correspondence distance, iterations, fitness and
+    polish."""
+    return best_fit(
+        src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, cfg.polish, accept
+    )
+
+
+def centroid_transforms(
+    base: np.ndarray,
+    comp: np.ndarray,
+    dst: np.ndarray,
+    moving: np.ndarray,
+    cfg: RigidSearchConfig,
+    min_points: int,
+) -> list[np.ndarray]:
+    """``base`` (the ego motion's transform of the object) followed by each shift of
+    :func:`object_centroid_starts` of its ego-moved points ``comp``."""
+    shifts = object_centroid_starts(comp, dst, moving, cfg.object_eps_m, min_points)
+    return [shifted(base, v) for v in shifts]
 
 
 def _polish(s, d, fit: RigidFit, max_corr_m: float, iterations: int) -> RigidFit:

@@ -42,12 +42,12 @@ import numpy as np
 
 from ..config import Config, param
 from ..rigid import (
-    best_fit,
+    RigidSearchConfig,
     box_around,
+    centroid_transforms,
+    fit_object,
     kabsch,
     moving_points1,
-    object_centroid_starts,
-    shifted,
 )
 from .flow import REGION_PRESETS, EvalRegionConfig, _per_point, _vec, eval_mask
 
@@ -85,24 +85,9 @@ class MotionConfig(Config):
         step=0.05,
     )
     min_points: int = param(10, "least points of an object to score it", lo=3, hi=10**6)
-    search_m: float = param(
-        3.0,
-        "t+1's points this far around the object (at t, ego-moved and predicted) are its "
-        "candidates (m; real cars move up to 3 m a sweep)",
-        lo=0.1,
-        hi=20.0,
-    )
-    max_corr_m: float = param(0.3, "ICP correspondence distance (m)", lo=0.01, hi=5.0)
-    iterations: int = param(30, "ICP iterations per start", lo=1, hi=1000)
-    min_fitness: float = param(0.5, "least ICP fitness for a fit to count", lo=0.0, hi=1.0)
-    moving_gap_m: float = param(
-        0.3,
-        "a point of t+1 this far from every ego-moved point of t is moving (a start)",
-        lo=0.01,
-        hi=5.0,
-    )
-    object_eps_m: float = param(
-        0.8, "t+1's points within this of each other are one object (m)", lo=0.05, hi=5.0
+    search: RigidSearchConfig = dataclasses.field(
+        default_factory=RigidSearchConfig,
+        metadata={"doc": "each object's fit: search, starts, acceptance (rigid.py)"},
     )
 
 
@@ -287,7 +272,7 @@ def pair_motion(
     comp_all = src_all + ego
     target = p1[~g1].astype(np.float64)
     dyn_t = None if dyn1 is None else dyn1[~g1]
-    gap_moving = moving_points1(comp_all[~g0], target, cfg.moving_gap_m)
+    gap_moving = moving_points1(comp_all[~g0], target, cfg.search.moving_gap_m)
     scored = []
     for source, oid, sel in objects:
         scored.append(_score(source, oid, sel, src_all, comp_all, flow, target, dyn_t,
@@ -312,14 +297,14 @@ def _score(
     pred = src + flow[sel]
     cx, cy = (float(v) for v in src[:, :2].mean(0))
     fit = None
-    near = box_around(np.concatenate([comp, pred]), target, cfg.search_m)
+    sc = cfg.search
+    near = box_around(np.concatenate([comp, pred]), target, sc.search_m)
     if near.sum() >= cfg.min_points:
         dst = target[near]
         ego_T = kabsch(src, comp)
 
         def centroid(moving):
-            shifts = object_centroid_starts(comp, dst, moving, cfg.object_eps_m, cfg.min_points)
-            return [shifted(ego_T, v) for v in shifts]
+            return centroid_transforms(ego_T, comp, dst, moving, sc, cfg.min_points)
 
         # Order breaks ties (:mod:`..rigid`): the coarse stage's t+1 movers first (a car
         # seen only along its flank fits as well anywhere along it), then no motion (a
@@ -327,7 +312,7 @@ def _score(
         # at its speed), then t+1's unexplained points.
         starts = [] if dyn_t is None else centroid(dyn_t[near])
         starts += [ego_T, kabsch(src, pred), np.eye(4), *centroid(gap_moving[near])]
-        fit = best_fit(src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, True)
+        fit = fit_object(src, dst, starts, sc)
     predicted = float(residual[sel].mean())
     if fit is None:
         nan = math.nan

@@ -19,18 +19,19 @@ is an option on top.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import Config, param
 from ..rigid import (
-    best_fit,
+    RigidSearchConfig,
     box_around,
+    centroid_transforms,
+    fit_object,
     kabsch,
     moving_points1,
-    object_centroid_starts,
-    shifted,
 )
 
 
@@ -42,27 +43,6 @@ class RefineConfig(Config):
         0.05, "least mean |F − F_ego| of an instance to refine it (m per frame)", lo=0.0, hi=10.0
     )
     min_points: int = param(10, "least points of an instance to refine it", lo=3, hi=10**6)
-    search_m: float = param(
-        3.0,
-        "t+1's points this far around the instance (where the ego motion and where the "
-        "network put it) are its candidates (m; real cars move up to 3 m a sweep)",
-        lo=0.1,
-        hi=20.0,
-    )
-    moving_gap_m: float = param(
-        0.3,
-        "a point of t+1 this far from every ego-moved point of t is moving: it seeds the "
-        "centroid start (m)",
-        lo=0.01,
-        hi=5.0,
-    )
-    object_eps_m: float = param(
-        0.8, "t+1's candidates within this of each other are one object (m)", lo=0.05, hi=5.0
-    )
-    max_corr_m: float = param(0.3, "ICP correspondence distance (m)", lo=0.01, hi=5.0)
-    iterations: int = param(30, "ICP iterations per start", lo=1, hi=1000)
-    min_fitness: float = param(0.5, "least ICP fitness to accept the fit", lo=0.0, hi=1.0)
-    polish: bool = param(True, "polish the best fit point-to-plane (rigid.best_fit)")
     max_change_ratio: float = param(
         1.5,
         "a fit whose mean motion beyond the ego's differs from the network's by more than "
@@ -71,6 +51,10 @@ class RefineConfig(Config):
         "away against the network's 0.7 m (a validation cyclist)",
         lo=0.0,
         hi=100.0,
+    )
+    search: RigidSearchConfig = dataclasses.field(
+        default_factory=RigidSearchConfig,
+        metadata={"doc": "the fit's search, starts and acceptance (rigid.py)"},
     )
 
 
@@ -104,26 +88,24 @@ def refine_rigid(
             continue
         src = pc0[sel].astype(np.float64)
         moved, comp = src + out[sel], comp_all[sel]
-        near = box_around(np.concatenate([moved, comp]), target, cfg.search_m)
+        sc = cfg.search
+        near = box_around(np.concatenate([moved, comp]), target, sc.search_m)
         if near.sum() < cfg.min_points:
             continue
         if moving1 is None:
-            moving1 = moving_points1(comp_all, target, cfg.moving_gap_m)
+            moving1 = moving_points1(comp_all, target, sc.moving_gap_m)
         dst = target[near]
         ego_T = kabsch(src, comp)
-        shifts = object_centroid_starts(comp, dst, moving1[near], cfg.object_eps_m, cfg.min_points)
+        centroids = centroid_transforms(ego_T, comp, dst, moving1[near], sc, cfg.min_points)
         # the network first: in a tie (a flank, a wall) its flow is kept
-        starts = [kabsch(src, moved), ego_T, np.eye(4), *(shifted(ego_T, v) for v in shifts)]
+        starts = [kabsch(src, moved), ego_T, np.eye(4), *centroids]
         net = (moved - comp).mean(0)  # the network's mean motion beyond the ego's
-        limit = cfg.max_corr_m + cfg.max_change_ratio * float(np.linalg.norm(net))
+        limit = sc.max_corr_m + cfg.max_change_ratio * float(np.linalg.norm(net))
 
         def plausible(f, src=src, comp=comp, net=net, limit=limit) -> bool:
             return float(np.linalg.norm((f.apply(src) - comp).mean(0) - net)) <= limit
 
-        fit = best_fit(
-            src, dst, starts, cfg.max_corr_m, cfg.iterations, cfg.min_fitness, cfg.polish,
-            plausible,
-        )  # fmt: skip
+        fit = fit_object(src, dst, starts, sc, plausible)
         if fit is not None:
             out[sel] = fit.apply(src) - src
             refined.append(int(k))

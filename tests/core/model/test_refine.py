@@ -5,7 +5,7 @@ import numpy as np
 
 from semanticflow_core.geometry import make_se3, rot_zyx
 from semanticflow_core.model.refine import RefineConfig, refine_rigid
-from semanticflow_core.rigid import kabsch
+from semanticflow_core.rigid import RigidSearchConfig, kabsch
 
 
 def _car(rng, n=400):
@@ -49,7 +49,7 @@ def test_noisy_moving_instance_is_snapped_to_its_rigid_motion():
     assert car_err.max() < 1e-3 < 0.1 < raw_err.mean()
     np.testing.assert_array_equal(out.flow[label == 5], noisy[label == 5].astype(np.float32))
     # A fit that cannot hold (every correspondence beyond 1 cm) is refused.
-    strict = RefineConfig(max_corr_m=0.01, min_fitness=0.9)
+    strict = RefineConfig(search=RigidSearchConfig(max_corr_m=0.01, min_fitness=0.9))
     pc1_noisy = pc1 + rng.normal(0, 0.05, pc1.shape)
     out = refine_rigid(pc0, pc1_noisy, noisy, label, np.zeros_like(noisy), cfg=strict)
     assert out.refined.size == 0
