@@ -102,30 +102,26 @@ checkpoint-sim: $(STAMP)
 
 # The shipped checkpoints/tiny.pt: tiny_sim.pt fine-tuned self-supervised on real sweeps
 # pooled with simulated ones (checkpoints/README.md): KITTI 00 frames 0-19 (20-29 are
-# held out for validation) and the AV2 pair of ../shared, converted and pseudo-labelled,
-# beside the 64 default scenes and 32 scenes of the real-looking street (simulate
-# --street real, family 11000's range), drawn 0.4 / 0.3 / 0.25 / 0.05 per step, 800 steps
-# at lr 1e-3 (checkpoints/tiny.json), validated every 200 on 3 default scenes; the
-# checkpoint kept is chosen on 12 more validation scenes and the held-out KITTI frames
-# (about 30 minutes of training on 2 CPU cores after 10 of labels and pair caching).
+# held out for validation), converted and pseudo-labelled, beside the 64 default scenes
+# and 32 scenes of the real-looking street (simulate --street real, family 11000's
+# range), drawn 0.4 / 0.3 / 0.3 per step, 1200 steps at lr 1e-3 (checkpoints/tiny.json:
+# the cluster loss's rigid targets polished point-to-plane, slow movers found by the
+# ratio test over t ± 4 frames, a 35.2 m grid at inference), validated every 200 on 3
+# default scenes; the last checkpoint is exported. The AV2 pair of ../shared is the
+# validation pair for moving objects and is never trained on (benchmarks/bench_real.py).
 KITTI_SEQ := ../shared/data/kitti/odometry/sequences/00
-AV2_LOG := ../shared/data/av2/sensor/val/7fab2350-7eaf-3b7e-a39d-6937a4c1bede
 STREET_DATA := runs/learning/train_real_11500_32x8
 REAL_KITTI := runs/real/train_kitti/kitti00_f00-19.h5
-REAL_AV2 := runs/real/train_av2/av2_7fab2350.h5
 checkpoint: $(STAMP)
 	[ -f checkpoints/tiny_sim.pt ] || $(MAKE) checkpoint-sim
 	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
 	$(BIN)/semanticflow simulate $(STREET_DATA) --scenes 32 --frames 8 --seed 11500 --street real
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
-	mkdir -p $(dir $(REAL_KITTI)) $(dir $(REAL_AV2))
+	mkdir -p $(dir $(REAL_KITTI))
 	[ -f $(REAL_KITTI) ] || $(BIN)/semanticflow convert kitti $(KITTI_SEQ) $(REAL_KITTI) --frames 0:20
-	[ -f $(REAL_AV2) ] || $(BIN)/semanticflow convert av2 $(AV2_LOG) $(REAL_AV2)
-	$(BIN)/semanticflow label --jobs 2 $(TRAIN_DATA)/scene_???.h5 $(STREET_DATA)/scene_???.h5 \
-	  $(REAL_KITTI) $(REAL_AV2)
 	if [ -f runs/tiny_street/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --config checkpoints/tiny.json \
-	  --data $(TRAIN_DATA) $(STREET_DATA) $(dir $(REAL_KITTI)) $(dir $(REAL_AV2)) \
+	  --data $(TRAIN_DATA) $(STREET_DATA) $(dir $(REAL_KITTI)) \
 	  --val $(VAL_DATA) --out runs/tiny_street $$R
 	$(BIN)/semanticflow export-checkpoint runs/tiny_street/last.pt checkpoints/tiny.pt
 
