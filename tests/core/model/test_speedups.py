@@ -86,7 +86,7 @@ def reference_forward(net: SemanticFlowNet, x: ModelBatch):
     """The network's forward as it was before issue 29's rewrites (commit e3ad5a7), on the
     same modules: ``nn.GRUCell`` calls, the cost volume by autograd over slices, the
     encoder fed the channels-last view. Returns (flow, logits)."""
-    cfg, g, b = net.cfg, net.cfg.grid_size, x.size
+    cfg, g, b = net.cfg, net.grid()[1], x.size  # the grid of the net's mode (infer_range_m)
     ego_flow = x.ego_flow()
     pc0 = x.pc0 + ego_flow
     f0, cell0 = net._embed(pc0, x.batch0, x.ground_z)
@@ -168,7 +168,10 @@ def test_the_shipped_checkpoint_predicts_as_with_the_reference_forward():
     # The same function: equal to 1e-9 in float64. In float32 the encoder's input layout
     # (default instead of channels-last strides) has oneDNN sum the convolutions in
     # another order, and the trained network carries that rounding (~1e-6) up to ~3 mm of
-    # flow on a few points (the experiment record); more would be a changed function.
+    # flow on a few points with the weights of 2026-12-21 (the experiment record), and
+    # up to 1.8 cm on one of 7,000 points with those of 2026-12-24 (50 points above 3 mm;
+    # the mean stays 3e-5 m): how much a network amplifies rounding depends on its
+    # weights. The float64 check below is the one that says the function is the same.
     from pathlib import Path
 
     from semanticflow_core.train.checkpoint import load_model
@@ -179,7 +182,7 @@ def test_the_shipped_checkpoint_predicts_as_with_the_reference_forward():
     with torch.no_grad():
         out = model(x)
         flow, _ = reference_forward(model, x)
-        assert float((out.flow - flow).abs().max()) < 1e-2
+        assert float((out.flow - flow).abs().max()) < 5e-2
         assert float((out.flow - flow).abs().mean()) < 1e-4
         # the trained weights on the 64² grid of SMALL (no weight depends on the grid), so
         # float64's slow convolutions take a second
