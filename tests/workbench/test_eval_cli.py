@@ -310,3 +310,22 @@ def test_eval_without_flow_labels_prints_the_motion_score(sim_scene, tmp_path):
     assert m["pairs"] == 3 and m["short"] > 0.5 * m["points"] > 0
     worst = m["worst"][0]
     assert worst["fitted_motion_m"] > 0.3 and worst["predicted_motion_m"] < 1e-3
+
+
+def test_harm_and_motion_read_each_sidecar_frame_once():
+    """eval asks for frame i as t (harm, motion) and as t+1 (motion of pair i-1): the
+    shared reader reads each frame of the sidecar once."""
+    from workbench.cli.harm_table import sidecar_frames
+
+    reads = []
+
+    class Labels:
+        def frame(self, i, n):
+            reads.append(i)
+            return (i, n)
+
+    frame = sidecar_frames(Labels())
+    for i in range(4):  # the order evaluate asks in: t for the harm, then t and t+1
+        assert frame(i, 10 + i) == (i, 10 + i)  # frame i has 10 + i points
+        frame(i, 10 + i), frame(i + 1, 11 + i)
+    assert reads == [0, 1, 2, 3, 4]

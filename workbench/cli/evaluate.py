@@ -134,15 +134,23 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.eval.harm import HarmConfig
     from semanticflow_core.eval.motion import MotionConfig
 
-    from .harm_table import format_harm, format_motion, harm_inputs, motion_inputs, resolve_sidecar
+    from .harm_table import (
+        format_harm,
+        format_motion,
+        harm_inputs,
+        motion_inputs,
+        resolve_sidecar,
+        sidecar_frames,
+    )
 
     region = REGION_PRESETS[args.region]
     harm, motion = HarmConfig(region=region), MotionConfig(region=region)
     with open_scene(args.gt, args.drop_invalid) as scene:
         labels, note = resolve_sidecar(args.gt, args.labels, scene)
+        frame = None if labels is None else sidecar_frames(labels)
         rep = evaluate(
-            args.pred, scene, region, args.min_gt_points, harm, harm_inputs(labels),
-            motion, motion_inputs(labels),
+            args.pred, scene, region, args.min_gt_points, harm, harm_inputs(labels, frame),
+            motion, motion_inputs(labels, frame),
         )  # fmt: skip
     summary = rep.summary()
     if summary["frames"]:

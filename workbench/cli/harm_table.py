@@ -39,18 +39,37 @@ def resolve_sidecar(scene_path: Path, given: Path | None, scene) -> tuple[object
     return labels, f"coarse ψ: {path}"
 
 
-def harm_inputs(labels):
+def sidecar_frames(labels):
+    """``frame(i, n)``: ``labels.frame(i, n)``, each frame read once although the harm
+    asks for frame i as t and the motion score for it as t and then as t+1 (the last
+    three frames are kept)."""
+    cache: dict[int, object] = {}
+
+    def frame(i: int, n: int):
+        if i not in cache:
+            if len(cache) >= 3:
+                cache.pop(min(cache))
+            cache[i] = labels.frame(i, n)
+        return cache[i]
+
+    return frame
+
+
+def harm_inputs(labels, frame=None):
     """The :data:`~semanticflow_core.eval.evaluate.HarmInputs` of ``labels`` (or of none):
     ψ from the sidecar, and a ground mask for frames the scene gives none (the sidecar's,
-    else the coarse stage's ground segmentation with its default config)."""
+    else the coarse stage's ground segmentation with its default config). ``frame``
+    (:func:`sidecar_frames`) reads the sidecar; default ``labels.frame``."""
     from semanticflow_core.coarse.config import GroundConfig
     from semanticflow_core.coarse.ground import ground_mask
+
+    read = frame or (labels.frame if labels is not None else None)
 
     def inputs(i: int, pair):
         f0 = pair.frame0
         psi = ground = None
         if labels is not None:
-            lab = labels.frame(i, f0.num_points)
+            lab = read(i, f0.num_points)
             psi, ground = lab.dufo, lab.ground
         if f0.ground_mask is None and (ground is None or not ground.any()):
             ground = ground_mask(f0, GroundConfig())
@@ -59,19 +78,22 @@ def harm_inputs(labels):
     return inputs
 
 
-def motion_inputs(labels):
+def motion_inputs(labels, frame=None):
     """The :data:`~semanticflow_core.eval.evaluate.MotionInputs` of ``labels`` (or of
     none): the clusters of t, ψ of t+1 and a ground mask of t+1 (the sidecar's, else the
-    coarse stage's ground segmentation with its default config)."""
+    coarse stage's ground segmentation with its default config). ``frame`` as for
+    :func:`harm_inputs`."""
     from semanticflow_core.coarse.config import GroundConfig
     from semanticflow_core.coarse.ground import ground_mask
+
+    read = frame or (labels.frame if labels is not None else None)
 
     def inputs(i: int, pair):
         f1 = pair.frame1
         cluster = psi1 = ground1 = None
         if labels is not None:
-            cluster = labels.frame(i, pair.frame0.num_points).cluster
-            lab1 = labels.frame(i + 1, f1.num_points)
+            cluster = read(i, pair.frame0.num_points).cluster
+            lab1 = read(i + 1, f1.num_points)
             psi1, ground1 = lab1.dufo, lab1.ground
         if f1.ground_mask is None and (ground1 is None or not ground1.any()):
             ground1 = ground_mask(f1, GroundConfig())
