@@ -1,6 +1,9 @@
 """Screenshot a recording in Rerun's web viewer (for docs/): Xvfb + Chromium + ImageMagick.
 
-    python scripts/rerun_screenshot.py demo.rrd docs/rerun.png [--wait 75]
+    python scripts/rerun_screenshot.py demo.rrd docs/rerun.png [--wait 75] [--blueprint V.rbl]
+
+``--blueprint`` opens the recording with another layout (a ``.rbl`` in the recording's
+folder, e.g. from ``scripts/instances_blueprint.py``) instead of its own.
 
 Needs Debian's xvfb, chromium and imagemagick. The viewer is the web viewer that
 rerun-sdk ships (``rerun --serve-web``), reading the file over HTTP; Chromium renders
@@ -57,7 +60,10 @@ def main() -> int:
     ap.add_argument("out", type=Path)
     ap.add_argument("--wait", type=float, default=75.0, help="seconds before the capture")
     ap.add_argument("--size", default="1600,1000")
+    ap.add_argument("--blueprint", type=Path, help="a .rbl beside the recording")
     args = ap.parse_args()
+    if args.blueprint and args.blueprint.resolve().parent != args.rrd.resolve().parent:
+        sys.exit("rerun_screenshot: --blueprint must lie in the recording's folder")
     for tool in ("Xvfb", "chromium", "import"):
         if shutil.which(tool) is None:
             sys.exit(
@@ -83,6 +89,8 @@ def main() -> int:
         ))  # fmt: skip
         time.sleep(4)
         url = f"http://127.0.0.1:{web}/?url=http://127.0.0.1:{files}/{args.rrd.name}"
+        if args.blueprint:
+            url += f"&url=http://127.0.0.1:{files}/{args.blueprint.name}"
         procs.append(start(
             ["chromium", "--no-sandbox", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",

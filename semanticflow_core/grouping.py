@@ -9,6 +9,13 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 
+def cells_of(points: np.ndarray, cell_m: float) -> np.ndarray:
+    """(N,) int64: each point's ``cell_m`` cube, numbered 0.. in the cubes' sorted order."""
+    k = np.floor(points / cell_m).astype(np.int64) + (1 << 20)  # 21 bits an axis
+    key = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+    return np.unique(key, return_inverse=True)[1].reshape(-1)
+
+
 def group_instances(
     points: np.ndarray,
     flow: np.ndarray,
@@ -36,9 +43,7 @@ def group_instances(
     idx = np.flatnonzero(foreground)
     if len(idx) < min_points:
         return out
-    k = np.floor(points[idx] / cell_m).astype(np.int64) + (1 << 20)  # 21 bits an axis
-    key = (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
-    cell = np.unique(key, return_inverse=True)[1].reshape(-1)
+    cell = cells_of(points[idx], cell_m)
     n_cell = int(cell.max()) + 1
     size = np.bincount(cell, minlength=n_cell).astype(np.float64)[:, None]
     centre = np.stack([np.bincount(cell, points[idx, j], n_cell) for j in range(3)], 1) / size

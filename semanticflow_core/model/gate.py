@@ -15,7 +15,8 @@ point moves, and gives every other point the ego flow:
   distances from its points moved by F to t+1's nearest points must be below
   ``verify_ratio`` times that when moved by F_ego. A parked car the mask head calls moving (the
   largest harm left on real KITTI sweeps) sits on its own t+1 points under F_ego, and
-  goes back to the ego flow.
+  goes back to the ego flow. So do the foreground points the instance decoding cut off
+  a mover because t+1 shows them standing still (:mod:`.split`: a parked car beside it).
 
 The raw network is what the paper's targets are about; ``bench_real.py`` reports raw
 and gated side by side.

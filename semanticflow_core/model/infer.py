@@ -37,7 +37,7 @@ from ..errors import InputError
 from ..geometry import ground_height, transform_points
 from ..trace import Trace
 from .gate import GateConfig, gate_keep, gated
-from .instances import instance_scores, instances_of
+from .instances import instance_scores, split_instances
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
 
@@ -60,6 +60,7 @@ class Prediction:
     instance_score: np.ndarray  # (N,) float32
     seen1: np.ndarray | None = None  # (M,) bool, the points of t+1 the network saw
     fg_prob: np.ndarray | None = None  # (N,) L_BF's p_fg (0 for unseen points)
+    cut: np.ndarray | None = None  # (N,) bool, foreground t+1 shows still (.split)
 
 
 def predict_pair(
@@ -112,7 +113,8 @@ def predict_pair(
     )
     with torch.no_grad():
         out = model(mb, keep_iterations=keep_iterations)
-    flow = transform_points(em, f0.points) - f0.points
+    ego_flow = (transform_points(em, f0.points) - f0.points).astype(np.float32)
+    flow = ego_flow.astype(np.float64)
     label = np.zeros(f0.num_points, np.int32)
     score = np.ones(f0.num_points, np.float32)
     prob, arg = torch.softmax(out.logits, dim=1).max(dim=1)
@@ -122,7 +124,9 @@ def predict_pair(
     flow = flow.astype(np.float32)  # as written: instances are those of the stored flow
     fg_prob = np.zeros(f0.num_points, np.float32)  # unseen points are background
     fg_prob[keep0] = 1.0 - torch.sigmoid(out.logits[:, 0]).cpu().numpy()  # L_BF's p_fg
-    instance = instances_of(f0.points, flow, fg_prob > 0.5, pair.dt_s)
+    instance, cut = split_instances(
+        f0.points, flow, fg_prob > 0.5, pair.dt_s, next_frame=(ego_flow, f1.points[keep1])
+    )
     instance_score = instance_scores(instance, fg_prob)
     if trace is not None:
         ts = f0.timestamp_ns
@@ -135,7 +139,9 @@ def predict_pair(
         outputs = {"flow": flow, "label": label, "score": score, "seen": keep0}
         for key, value in {**outputs, "instance": instance}.items():
             trace.put("model/output", key, value, ts)
-    return Prediction(flow, label, score, keep0, em, out, instance, instance_score, keep1, fg_prob)
+    return Prediction(
+        flow, label, score, keep0, em, out, instance, instance_score, keep1, fg_prob, cut
+    )
 
 
 def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarray:
@@ -152,6 +158,8 @@ def gated_flow(pair: FramePair, p: Prediction, cfg: GateConfig, flow=None) -> np
     flow = p.flow if flow is None else flow
     pc1 = pair.frame1.points if p.seen1 is None else pair.frame1.points[p.seen1]
     keep = gate_keep(p.fg_prob, p.instance, cfg, (pc0, flow, ego, pc1))
+    if cfg.mode == "verified" and p.cut is not None:
+        keep &= ~p.cut  # t+1 shows these standing still beside a mover (.split)
     return gated(flow, ego, keep)
 
 

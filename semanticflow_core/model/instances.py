@@ -14,7 +14,10 @@ the head's foreground and separates it with geometry and the predicted flow:
    within ``link_m`` and their mean flows differ by less than ``max_speed_diff_mps`` · dt
    (two cars side by side that move differently stay apart);
 3. an instance is a connected component of that graph with at least ``min_points``
-   points; smaller ones are dropped (label 0).
+   points; smaller ones are dropped (label 0);
+4. with frame t+1 at hand (inference), an instance is cut where t+1 shows part of it
+   standing still beside a part that moves (:mod:`.split`: a parked car the mover's
+   smooth flow chained in), and the rest grouped again.
 
 Its confidence (for AP) is the mean p_fg of its points. The parameters were chosen on
 the validation seeds (docs/model.md), never on test seeds: PQ 0.96 there, against 0.89
@@ -29,6 +32,7 @@ import numpy as np
 
 from ..config import Config, param
 from ..grouping import group_instances
+from .split import static_cut
 
 
 @dataclass(frozen=True)
@@ -63,27 +67,70 @@ class InstanceConfig(Config):
     link_min_m: float = param(
         0.0, "with link_per_m: the shortest link, near the sensor (m)", lo=0.0, hi=20.0
     )
+    split: bool = param(
+        True, "cut an instance where t+1 shows part of it standing still (needs t+1)"
+    )
+    split_margin_m: float = param(
+        0.15,
+        "split: a cube is evidence when moving it by F or by F_ego puts its points this much "
+        "nearer t+1 (median, m)",
+        lo=0.01,
+        hi=5.0,
+    )
+    split_link_m: float = param(
+        0.6,
+        "split: the other cubes go with the seed nearest along cubes this close (m)",
+        lo=0.01,
+        hi=20.0,
+    )
+    split_min_share: float = param(
+        0.05,
+        "split: the static seeds hold at least this share of the instance's points",
+        lo=0.0,
+        hi=1.0,
+    )
+    split_min_points: int = param(
+        45,
+        "split: evidence cubes that make a seed hold at least this many points (the "
+        "validation seeds' false static seeds held 20-40, the true ones 46-179)",
+        lo=1,
+        hi=10**6,
+    )
 
 
-def instances_of(
+def instances_of(*args, **kwargs) -> np.ndarray:
+    """(N,) int32 instance ids of the ``foreground`` points by ``cfg`` (module docstring):
+    :func:`split_instances`'s ids, with its arguments."""
+    return split_instances(*args, **kwargs)[0]
+
+
+def split_instances(
     points: np.ndarray,
     flow: np.ndarray,
     foreground: np.ndarray,
     dt_s: float,
     cfg: InstanceConfig = InstanceConfig(),
-) -> np.ndarray:
-    """(N,) int32 instance ids of the ``foreground`` points by ``cfg`` (module docstring)."""
-    return group_instances(
-        points,
-        flow,
-        foreground,
-        cfg.link_m,
-        cfg.max_speed_diff_mps * dt_s,
-        cfg.min_points,
-        cfg.cell_m,
-        cfg.link_per_m,
-        cfg.link_min_m,
-    )
+    next_frame: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) int32 instance ids of the ``foreground`` points by ``cfg`` (module docstring),
+    and the (N,) bool mask of the foreground points step 4 cut off (t+1 shows them
+    standing still beside a mover: the verified gate gives them the ego flow).
+    ``next_frame`` = (ego flow (N, 3), the points of t+1 the network saw (M, 3)) turns on
+    step 4 (``cfg.split``)."""
+
+    def group(fg: np.ndarray) -> np.ndarray:
+        return group_instances(
+            points, flow, fg, cfg.link_m, cfg.max_speed_diff_mps * dt_s, cfg.min_points,
+            cfg.cell_m, cfg.link_per_m, cfg.link_min_m,
+        )  # fmt: skip
+
+    instance = group(foreground)
+    cut = np.zeros(len(points), bool)
+    if cfg.split and next_frame is not None:
+        cut = static_cut(points, flow, *next_frame, instance, cfg)
+        if cut.any():
+            instance = group(foreground & ~cut)
+    return instance, cut
 
 
 def instance_scores(instance: np.ndarray, fg_prob: np.ndarray) -> np.ndarray:

@@ -189,11 +189,14 @@ def world_for(cfg: SimConfig) -> tuple[World, np.random.Generator]:
     return build_world(cfg.world, cfg.frames / cfg.lidar.rate_hz, rng), rng
 
 
-def sim_frames(cfg: SimConfig) -> Iterator[SimFrame]:
+def sim_frames(cfg: SimConfig, world: World | None = None) -> Iterator[SimFrame]:
     """The frames of ``cfg``'s scene in order, before ground truth (what
-    :func:`simulate_scene` writes, with each return's ``part`` for inspection)."""
+    :func:`simulate_scene` writes, with each return's ``part`` for inspection). ``world``
+    replaces the street ``cfg`` lays out (a hand-placed case; the sensor noise stays
+    ``cfg.seed``'s)."""
     dt = 1.0 / cfg.lidar.rate_hz
-    world, rng = world_for(cfg)
+    laid_out, rng = world_for(cfg)
+    world = laid_out if world is None else world
     scenes = Scenes(MeshScene([world.ground, world.static]))
     if world.foliage is not None:  # its own generator: the sensor noise stays cfg.seed's
         scenes = Scenes(
@@ -206,9 +209,13 @@ def sim_frames(cfg: SimConfig) -> Iterator[SimFrame]:
 
 
 def simulate_scene(
-    cfg: SimConfig, out: str | Path, progress: Callable[[int, int], None] | None = None
+    cfg: SimConfig,
+    out: str | Path,
+    progress: Callable[[int, int], None] | None = None,
+    world: World | None = None,
 ) -> int:
-    """Simulate ``cfg.frames`` frames into the scene file ``out``; returns frames written."""
+    """Simulate ``cfg.frames`` frames into the scene file ``out``; returns frames written.
+    ``world``: a hand-placed street instead of ``cfg``'s (:func:`sim_frames`)."""
     import dataclasses
 
     attrs = {
@@ -217,7 +224,9 @@ def simulate_scene(
         "config_digest": cfg.digest(),
         "has_gt": True,
     }
-    frames = sim_frames(cfg)
+    if world is not None:  # the config no longer describes the street
+        attrs["world"] = "hand-placed"
+    frames = sim_frames(cfg, world)
     with SceneWriter(out, attrs=attrs) as w:
         nxt = next(frames)
         for i in range(cfg.frames):
