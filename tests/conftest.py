@@ -36,6 +36,20 @@ def kitti_seq() -> Path:
     return KITTI_SEQ
 
 
+def kitti_first_sweeps(kitti_seq: Path, root: Path, n: int = 3) -> Path:
+    """A KITTI sequence folder under ``root`` holding the shared sequence's first ``n``
+    sweeps (links), its calibration and its poses: a real scene small enough to convert."""
+    seq = root / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    for i in range(n):
+        name = f"{i:06d}.bin"
+        (seq / "velodyne" / name).symlink_to(kitti_seq / "velodyne" / name)
+    (seq / "calib.txt").symlink_to(kitti_seq / "calib.txt")
+    (root / "poses").mkdir()
+    (root / "poses" / "00.txt").symlink_to(kitti_seq.parent.parent / "poses" / "00.txt")
+    return seq
+
+
 @pytest.fixture(scope="session")
 def av2_log() -> Path:
     if not (AV2_LOG / "sensors" / "lidar").is_dir():

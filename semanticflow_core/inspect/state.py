@@ -156,7 +156,9 @@ def frame_state(
     pred, losses = prediction, {}
     if pred is None and model is not None:
         t0 = time.perf_counter()
-        ego = labels.ego_motion if labels.ego_motion is not None else pair.ego_motion
+        # The scene's poses first, the coarse stage's ICP only without them: the ego
+        # motion infer and bench give the model, so every route gives one answer.
+        ego = pair.ego_motion if pair.ego_motion is not None else labels.ego_motion
         pred = predict_pair(
             model.model,
             pair,

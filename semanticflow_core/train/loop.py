@@ -39,6 +39,7 @@ from .data import TrainingPairs, pack, prepare_labels
 from .pair_cache import cache_folder, prepare_pairs
 from .supervised import supervised_terms
 from .validate import best_so_far, better, validate
+from .workers import loader_options
 
 
 @dataclass(frozen=True)
@@ -222,6 +223,7 @@ def train(
         collate_fn=list,
         num_workers=cfg.workers,
         prefetch_factor=2 if cfg.workers else None,
+        **loader_options(cfg.workers),
     )
     t0 = time.perf_counter()
     for step, samples in enumerate(loader, start=start):

@@ -26,6 +26,7 @@ from ..atomic import atomic_path
 from ..coarse.labels_file import scene_fingerprint
 from ..losses.neighbourhoods import SmcGraph
 from .config import TrainConfig
+from .workers import loader_options
 
 
 def cache_folder(run_dir: Path, cfg: TrainConfig, scenes) -> Path:
@@ -80,7 +81,11 @@ def prepare_pairs(
     folder.mkdir(parents=True, exist_ok=True)
     todo = [k for k in range(len(dataset)) if not dataset.cached_path(k, folder).is_file()]
     loader = torch.utils.data.DataLoader(
-        _Uncached(dataset, todo), batch_size=None, num_workers=workers, collate_fn=_as_is
+        _Uncached(dataset, todo),
+        batch_size=None,
+        num_workers=workers,
+        collate_fn=_as_is,
+        **loader_options(workers),
     )
     for n, (k, sample) in enumerate(loader, start=1):
         save_sample(dataset.cached_path(k, folder), sample)

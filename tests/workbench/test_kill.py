@@ -5,6 +5,7 @@ resumes to the same weights as a run never interrupted."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -102,6 +103,64 @@ def test_a_killed_training_resumes_to_the_uninterrupted_weights(sim_scene, tmp_p
     steps = [json.loads(x)["step"] for x in metrics.read_text().splitlines()]
     assert steps == sorted(set(steps)) and steps[-1] == 8  # the curve has no repeats
     assert np.isfinite([json.loads(x)["total"] for x in metrics.read_text().splitlines()]).all()
+
+
+def _descendants(pid: int) -> set[int]:
+    """The live processes under ``pid`` (by /proc's parent links), zombies left out."""
+    parent: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # it exited while we looked
+            continue
+        if fields[0] != "Z":
+            parent[int(stat.parent.name)] = int(fields[1])
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        kids = {c for c, pp in parent.items() if pp == p}
+        todo += list(kids - out)
+        out |= kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux's /proc")
+def test_a_killed_training_leaves_none_of_its_workers_alive(sim_scene, tmp_path):
+    """SIGKILL reaches ``train`` alone: its DataLoader workers must die with it (they once
+    lived on for half an hour, asleep on a lock inherited at the fork)."""
+    data = tmp_path / "data"
+    data.mkdir()
+    shutil.copy(sim_scene, data / "scene.h5")
+    cfg = {**TRAIN, "steps": 200, "workers": 2}
+    (tmp_path / "cfg.json").write_text(json.dumps(cfg))
+    metrics = tmp_path / "run" / "metrics.jsonl"
+    cmd = _cli("train", "--data", data, "--config", tmp_path / "cfg.json", "--out",
+               tmp_path / "run")  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while not (metrics.exists() and len(metrics.read_text().splitlines()) >= 2):
+            assert proc.poll() is None and time.monotonic() < deadline, "never trained"
+            time.sleep(0.01)
+        children = _descendants(proc.pid)
+        assert len(children) >= 2, "the run has no worker processes to test"
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=30) == -signal.SIGKILL
+        deadline = time.monotonic() + 10
+        while any(map(_alive, children)) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [c for c in children if _alive(c)], "workers outlived the killed train"
+    finally:
+        proc.kill()
+        for c in _descendants(proc.pid) if proc.poll() is None else ():
+            os.kill(c, signal.SIGKILL)
 
 
 @pytest.mark.parametrize("source", ["av2", "kitti"])

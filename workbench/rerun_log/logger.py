@@ -343,6 +343,12 @@ def frame_markdown(state: FrameState, configs: dict[str, dict] | None = None) ->
         f"Ego motion from **{lab.ego_source or 'n/a'}** (ICP fitness {lab.icp_fitness:.3f}, "
         f"RMSE {lab.icp_rmse:.4f} m).",
     ]
+    if state.prediction is not None:
+        poses = state.pair.ego_motion is not None
+        lines.append(
+            "The model's ego motion: "
+            + ("the scene's poses." if poses else "the coarse stage's (no poses).")
+        )
     lines += [f"**Label warning:** {w}" for w in state.warnings]
     if not state.has_ground_truth:
         lines.append("_No ground truth: EPE, confusion and metrics are not shown._")

@@ -14,23 +14,12 @@ from semanticflow_core.coarse.ground import ground_mask
 from semanticflow_core.coarse.pipeline import label_scene
 from semanticflow_core.data import open_scene
 from semanticflow_core.data.kitti import convert_kitti
-
-
-def _first_sweeps(kitti_seq, root, n=3):
-    seq = root / "sequences" / "00"
-    (seq / "velodyne").mkdir(parents=True)
-    for i in range(n):
-        name = f"{i:06d}.bin"
-        (seq / "velodyne" / name).symlink_to(kitti_seq / "velodyne" / name)
-    (seq / "calib.txt").symlink_to(kitti_seq / "calib.txt")
-    (root / "poses").mkdir()
-    (root / "poses" / "00.txt").symlink_to(kitti_seq.parent.parent / "poses" / "00.txt")
-    return seq
+from tests.conftest import kitti_first_sweeps
 
 
 def test_kitti_frame_0_is_not_taught_as_dynamic(kitti_seq, tmp_path):
     out = tmp_path / "k.h5"
-    convert_kitti(_first_sweeps(kitti_seq, tmp_path / "k"), out)
+    convert_kitti(kitti_first_sweeps(kitti_seq, tmp_path / "k"), out)
     cfg = CoarseConfig()
     with open_scene(out) as scene:
         pair = scene.pair(0)
