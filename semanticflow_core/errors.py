@@ -22,3 +22,13 @@ class InputError(ValueError):
         # Pickled as (source, problem), so one raised in a worker process (label --jobs,
         # DataLoader workers) reaches the CLI as itself, not as a BrokenProcessPool.
         return (type(self), (self.source, self.problem))
+
+
+def require_file(path: str | Path) -> Path:
+    """``path`` as a Path; :class:`InputError` when nothing is there or it is a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(path, "is a folder, not a file")
+    if not path.is_file():
+        raise InputError(path, "no such file")
+    return path

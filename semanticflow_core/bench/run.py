@@ -97,6 +97,7 @@ def run_bench(
             results[m].flow, results[m].dynamic = FlowScores(), binary_counts([], [])
         if m in SEG_METHODS:
             results[m].seg = SegScores()
+    scored = 0
     for path in scenes:
         with Scene(path) as scene:
             coarse = None
@@ -110,6 +111,7 @@ def run_bench(
                 f0 = pair.frame0
                 if f0.flow is None or pair.ego_motion is None:
                     continue
+                scored += 1
                 mask = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)
                 objects = dynamic_objects(pair)[mask]
                 grounds = (_ground(f0), _ground(pair.frame1))
@@ -144,6 +146,12 @@ def run_bench(
                         )
                     if labels is not None and r.seg is not None:
                         r.seg.add(labels[mask], objects, None if score is None else score[mask])
+    if not scored:
+        raise InputError(
+            scenes[0] if len(scenes) == 1 else f"{len(scenes)} scenes",
+            "no pair has flow labels and an ego motion, which bench scores against; "
+            "`semanticflow eval PRED.h5 --gt SCENE.h5` scores harm and motion without them",
+        )
     return [results[m] for m in methods]
 
 

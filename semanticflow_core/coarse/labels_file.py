@@ -11,7 +11,6 @@ per-stage seconds, the sanity warnings (JSON list of lines, :mod:`.sanity`), the
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,14 @@ import numpy as np
 
 from .. import __version__
 from ..data import checks
-from ..data.scene import Scene, SceneWriter, frame_where
+from ..data.scene import (  # noqa: F401 (scene_fingerprint: re-exported)
+    Scene,
+    SceneWriter,
+    frame_where,
+    made_from,
+    scene_fingerprint,
+    scene_marks,
+)
 from ..data.validity import expand, valid_rows, with_validity
 from ..errors import InputError
 from .config import CoarseConfig
@@ -30,16 +36,6 @@ from .sanity import SanityConfig, frame_sanity, scene_warnings
 
 # The file attribute that tells a label sidecar from a scene (both are HDF5).
 KIND = "semanticflow-coarse-labels"
-
-
-def scene_fingerprint(scene: Scene) -> str:
-    """Identity of a scene's content: its timestamps and the hash of each frame's arrays
-    (:meth:`Scene.frame_digest`), so labels go stale when any point or pose changes.
-    Reads every frame once; a scene already read (labelled) pays only the hashing."""
-    h = hashlib.sha256()
-    for i, ts in enumerate(scene.timestamps):
-        h.update(f"{ts}:{scene.frame_digest(i)};".encode())
-    return h.hexdigest()[:16]
 
 
 def default_labels_path(scene_path: Path) -> Path:
@@ -67,7 +63,7 @@ def labels_status(path: Path, scene: Scene, cfg: CoarseConfig | None = None) -> 
         return "another config"
     if frames != len(scene):
         return "another frame count"
-    if checks.text(attrs.get("scene_fingerprint", b"")) != scene_fingerprint(scene):
+    if not made_from(attrs, scene):  # the file's identity first: nothing read when unchanged
         return STALE
     return UP_TO_DATE
 
@@ -123,7 +119,8 @@ def write_labels(
         w.set_attr("warnings", scene_warnings(scene.timestamps, checked, sanity))
         # after the labels: their pass read every frame, so the hashes are kept (before
         # it, this read the whole scene once more)
-        w.set_attr("scene_fingerprint", scene_fingerprint(scene))
+        for key, value in scene_marks(scene).items():
+            w.set_attr(key, value)
     return means
 
 
@@ -209,7 +206,7 @@ def open_labels(path: str | Path, scene: Scene | None = None, fresh: bool = True
         raise InputError(path, f"{what} a label file (`semanticflow label` writes those)")
     if scene is not None and stamps != scene.timestamps:
         raise InputError(path, f"its {len(stamps)} timestamps are not those of {scene.path.name}")
-    if scene is not None and fresh and attrs.get("scene_fingerprint") != scene_fingerprint(scene):
+    if scene is not None and fresh and made_from(attrs, scene) is False:
         import warnings
 
         warnings.warn(

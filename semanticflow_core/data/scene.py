@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -490,3 +491,64 @@ def _plain(v: Any) -> Any:
 
 def _short(e: BaseException) -> str:
     return str(e).splitlines()[0][:160] if str(e) else type(e).__name__
+
+
+def scene_fingerprint(scene: Scene) -> str:
+    """Identity of a scene's content: its timestamps and the hash of each frame's arrays
+    (:meth:`Scene.frame_digest`), so what was made from it goes stale when any point or
+    pose changes. Reads every frame once; a scene already read pays only the hashing."""
+    h = hashlib.sha256()
+    for i, ts in enumerate(scene.timestamps):
+        h.update(f"{ts}:{scene.frame_digest(i)};".encode())
+    return h.hexdigest()[:16]
+
+
+#: A scene file modified less than this before a mark was made is checked by content.
+RACY_NS = 2_000_000_000
+
+
+def file_identity(path: str | Path) -> str:
+    """A file's size and modification time (ns), what git's index compares before it
+    hashes: it changes whenever the file is written."""
+    st = os.stat(path)
+    return f"{st.st_size}:{st.st_mtime_ns}"
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes (hex), read in 1 MB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def scene_marks(scene: Scene) -> dict[str, str]:
+    """The attributes a file made from ``scene`` records (:func:`made_from`)."""
+    return {
+        "scene_fingerprint": scene_fingerprint(scene),
+        "scene_identity": file_identity(scene.path),
+        "scene_marked_ns": str(time.time_ns()),
+    }
+
+
+def made_from(attrs, scene: Scene) -> bool | None:
+    """Whether a file with these attributes (:func:`scene_marks`) was made from the
+    scene's current content: True at once when the scene file's size and modification
+    time are those recorded (and were at least :data:`RACY_NS` old then), else by the
+    content fingerprint (every frame read). None when the file records neither (older
+    files)."""
+
+    def text(v):
+        return v.decode() if isinstance(v, bytes) else None if v is None else str(v)
+
+    fingerprint, identity = text(attrs.get("scene_fingerprint")), text(attrs.get("scene_identity"))
+    marked = text(attrs.get("scene_marked_ns"))
+    if identity is not None and marked is not None and identity == file_identity(scene.path):
+        # Racy, as git calls it: a file written within RACY_NS of the marking may have
+        # changed again within its clock's resolution, so only older ones are trusted.
+        if int(marked) - int(identity.split(":")[1]) >= RACY_NS:
+            return True
+    if fingerprint is None:
+        return None
+    return fingerprint == scene_fingerprint(scene)

@@ -29,6 +29,7 @@ counted: what flow labels would show as FD, without them.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,9 +39,9 @@ import numpy as np
 
 from ..data import checks
 from ..data.frame import FramePair
-from ..data.scene import Scene, frame_name
+from ..data.scene import Scene, frame_name, made_from
 from ..data.validity import valid_rows
-from ..errors import InputError
+from ..errors import InputError, require_file
 from .flow import (
     REGION_PRESETS,
     BucketTable,
@@ -229,13 +230,13 @@ def read_prediction(
 
 def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
     """The predictions file, checked to hold every wanted frame with the scene's points."""
-    if not path.is_file():
-        raise InputError(path, "no such file")
+    require_file(path)
     try:
         f = h5py.File(path, "r")
     except OSError as e:
         raise InputError(path, f"not a readable HDF5 file ({str(e)[:100]})") from None
     try:
+        warn_if_stale(path, f.attrs, scene)
         for i in wanted:
             ts = scene.timestamps[i]
             g = f.get(str(ts))
@@ -251,6 +252,18 @@ def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
         f.close()
         raise
     return f
+
+
+def warn_if_stale(path: Path, attrs, scene: Scene) -> None:
+    """One warning when the prediction file at ``path`` was made from another version of
+    ``scene`` (its recorded marks, :func:`~..data.scene.made_from`; files older than the
+    marks pass silently), as stale labels are flagged."""
+    if made_from(attrs, scene) is False:
+        warnings.warn(
+            f"{path}: stale: {scene.path.name} changed since these predictions were made "
+            f"(run `semanticflow infer {scene.path}` again)",
+            stacklevel=3,
+        )
 
 
 #: ``(pair index, pair) -> (ψ, ground)`` of frame t for the harm scores, each None when
@@ -283,8 +296,7 @@ def evaluate(
     ground of t+1 from ``motion_inputs``. Predicted instances are the file's
     ``instance``, else its ``label`` (as for the segmentation scores)."""
     pred_path = Path(pred_path)
-    if not pred_path.is_file():
-        raise InputError(pred_path, "no such file")
+    require_file(pred_path)
     if motion is not None and harm is None:
         raise ValueError("evaluate: the motion score is computed on the harm pairs: give harm")
     rep = EvalReport(seg=SegScores(min_gt_points), harm_cfg=harm, motion_cfg=motion)
@@ -294,6 +306,7 @@ def evaluate(
         raise InputError(pred_path, f"not a readable HDF5 file ({str(e)[:100]})") from None
     flow_no_ego = False  # flow labels on a pair without an ego motion
     with f:
+        warn_if_stale(pred_path, f.attrs, scene)
         for i, pair in enumerate(scene.pairs()):
             f0 = pair.frame0
             flow_no_ego = flow_no_ego or (f0.flow is not None and pair.ego_motion is None)

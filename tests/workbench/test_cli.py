@@ -101,6 +101,25 @@ def _one_line_error(res, *needles):
         assert n in lines[0]
 
 
+def test_the_small_mistakes_of_a_first_trial(sim_scene, tmp_path):
+    """Issue 37's list, each with its known answer."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    _one_line_error(run("simulate", a_file, "--frames", "2"), "is a file", "folder of scenes")
+    assert a_file.read_text() == "x"
+    _one_line_error(run("eval", tmp_path, "--gt", sim_scene), "is a folder, not a file")
+    _one_line_error(run("review", sim_scene, "--pred", tmp_path), "is a folder, not a file")
+    _one_line_error(
+        run("eval", sim_scene, "--gt", sim_scene, "--min-gt-points", "-5"),
+        "--min-gt-points", "must be 0 or more, got -5",
+    )  # fmt: skip
+    # log --save makes a missing folder, as every other output does
+    out = tmp_path / "new" / "deeper" / "s.rrd"
+    res = run("log", sim_scene, "--frames", "0", "--context", "0", "--save", out)
+    assert res.returncode == 0, res.stderr
+    assert out.is_file() and "1 frame of" in res.stdout
+
+
 def test_user_errors_are_one_line(tmp_path):
     _one_line_error(run("info", tmp_path / "missing.h5"), "missing.h5", "no such file")
     junk = tmp_path / "junk.h5"

@@ -157,6 +157,17 @@ def test_bench_runs_every_method_on_the_same_frames(sim_scene, tmp_path):
     )
 
 
+def test_bench_without_flow_labels_says_so_and_points_to_eval(sim_scene, tmp_path):
+    """It once printed tables of nan and exited 0."""
+    from tests.conftest import strip_flow_labels
+
+    bare = strip_flow_labels(sim_scene, tmp_path / "bare.h5")
+    res = run("bench", "--data", bare, "--methods", "ego,icpflow")
+    _one_line_error(res, "no pair has flow labels")
+    assert res.returncode == 2 and "semanticflow eval" in res.stderr
+    assert "nan" not in res.stdout
+
+
 def test_bench_extra_rows_and_table3_mean_std(sim_scene, tmp_path):
     from pathlib import Path
 
@@ -329,3 +340,31 @@ def test_harm_and_motion_read_each_sidecar_frame_once():
         assert frame(i, 10 + i) == (i, 10 + i)  # frame i has 10 + i points
         frame(i, 10 + i), frame(i + 1, 11 + i)
     assert reads == [0, 1, 2, 3, 4]
+
+
+def test_a_prediction_of_an_older_scene_is_flagged_stale(sim_scene, tmp_path):
+    """infer records the scene's marks and the checkpoint's hash; after a point of the
+    scene moves, eval and log say the prediction is stale (as they do for labels)."""
+    import shutil
+    from pathlib import Path
+
+    import h5py
+
+    from semanticflow_core.data.scene import file_sha256, scene_fingerprint
+
+    ckpt = Path(__file__).resolve().parents[2] / "checkpoints" / "tiny.pt"
+    scene = shutil.copy(sim_scene, tmp_path / "s.h5")
+    pred = tmp_path / "s.pred.h5"
+    assert run("infer", scene, "--checkpoint", ckpt, "--out", pred).returncode == 0
+    with open_scene(scene) as s, h5py.File(pred) as f:
+        assert f.attrs["scene_fingerprint"] == scene_fingerprint(s)
+        assert f.attrs["checkpoint_sha256"] == file_sha256(ckpt)[:16]
+        first = str(s.timestamps[0])
+    fresh = run("eval", pred, "--gt", scene)
+    assert fresh.returncode == 0 and "stale" not in fresh.stderr
+    with h5py.File(scene, "r+") as h:  # one point moves 0.5 m
+        h[first]["lidar"][4, 0] += 0.5
+    for res in (run("eval", pred, "--gt", scene),
+                run("log", scene, "--pred", pred, "--frames", "0", "--save", tmp_path / "x.rrd")):  # fmt: skip
+        assert res.returncode == 0, res.stderr
+        assert f"{pred}: stale: s.h5 changed since these predictions were made" in res.stderr

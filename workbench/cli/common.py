@@ -48,6 +48,11 @@ class Bar:
             self.bar.close()
 
 
+def frames_text(n: int) -> str:
+    """``n`` with "frame" or "frames" (the tools say "1 frame", not "1 frames")."""
+    return f"{n} frame" if n == 1 else f"{n} frames"
+
+
 def add_drop_invalid(p) -> None:
     """``--drop-invalid``: read scenes without their NaN, Inf and corrupt points."""
     p.add_argument(

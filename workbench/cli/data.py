@@ -10,7 +10,7 @@ from semanticflow_core.config import field_help
 from semanticflow_core.errors import InputError
 
 from .batch import add_ray_flag
-from .common import Bar, add_drop_invalid
+from .common import Bar, add_drop_invalid, frames_text
 
 
 def register(sub) -> None:
@@ -117,6 +117,10 @@ def simulate(args: argparse.Namespace) -> int:
 
     if args.scenes < 1:
         raise InputError("--scenes", f"must be at least 1, got {args.scenes}")
+    out = Path(args.out_dir)
+    blocker = next((p for p in (out, *out.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise InputError(out, f"{blocker} is a file; simulate writes a folder of scenes")
     cfg = SimConfig.load(args.config) if args.config else SimConfig()
     if args.sensor:
         cfg = dataclasses.replace(cfg, lidar=sensor(args.sensor))
@@ -165,7 +169,7 @@ def convert_av2(args: argparse.Namespace) -> int:
         n = run(args.log_dir, args.out, progress=bar)
     finally:
         bar.close()
-    print(f"wrote {args.out} ({n} frames)")
+    print(f"wrote {args.out} ({frames_text(n)})")
     return 0
 
 
@@ -196,7 +200,7 @@ def _convert_av2_split(logs: list[Path], out_dir: Path, jobs: int, ray: str | No
     out_dir.mkdir(parents=True, exist_ok=True)
     batch = run_batch(convert_av2_log, work, jobs, "convert", "log", ray)
     for out, n in batch.done:
-        print(f"wrote {out} ({n} frames)")
+        print(f"wrote {out} ({frames_text(n)})")
     skipped = len(todo) - len(work)
     ok = len(batch.done)
     print(f"{ok} of {len(logs)} logs converted now, {skipped} already done, into {out_dir}")
@@ -218,7 +222,7 @@ def convert_kitti(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    print(f"wrote {args.out} ({n} frames)")
+    print(f"wrote {args.out} ({frames_text(n)})")
     return 0
 
 

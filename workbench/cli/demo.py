@@ -7,7 +7,7 @@ from pathlib import Path
 
 from semanticflow_core.errors import InputError
 
-from .common import rerun_exe
+from .common import frames_text, rerun_exe
 
 
 def register(sub) -> None:
@@ -66,7 +66,7 @@ def demo(args: argparse.Namespace) -> int:
     rrds = [str(Path(args.out) / f"{p.stem}.rrd") for p in scenes]
     for path, rrd in zip(scenes, rrds, strict=True):
         n = log_scene(path, Sink.file(rrd), checkpoint=args.checkpoint)
-        print(f"recording    {rrd} ({n} frames)")
+        print(f"recording    {rrd} ({frames_text(n)})")
     print(f"\nstep through every stage in Rerun: {rerun_exe()} {' '.join(rrds)}")
     return 0
 

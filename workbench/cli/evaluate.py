@@ -134,6 +134,8 @@ def run(args: argparse.Namespace) -> int:
     from semanticflow_core.eval.harm import HarmConfig
     from semanticflow_core.eval.motion import MotionConfig
 
+    if args.min_gt_points < 0:
+        raise InputError("--min-gt-points", f"must be 0 or more, got {args.min_gt_points}")
     from .harm_table import (
         format_harm,
         format_motion,

@@ -24,8 +24,8 @@ def resolve_sidecar(scene_path: Path, given: Path | None, scene) -> tuple[object
     from semanticflow_core.coarse.labels_file import (
         default_labels_path,
         open_labels,
-        scene_fingerprint,
     )
+    from semanticflow_core.data.scene import made_from
 
     if given is not None:
         return open_labels(given, scene), f"coarse ψ: {given}"
@@ -34,7 +34,7 @@ def resolve_sidecar(scene_path: Path, given: Path | None, scene) -> tuple[object
     if not path.is_file():
         return None, f"coarse ψ: no label sidecar ({hint}); the ψ-based figures are not computed"
     labels = open_labels(path, scene)
-    if labels.attrs.get("scene_fingerprint") != scene_fingerprint(scene):
+    if not made_from(labels.attrs, scene):
         return None, f"coarse ψ: {path} is of another scene or version ({hint}); not used"
     return labels, f"coarse ψ: {path}"
 

@@ -12,7 +12,14 @@ from pathlib import Path
 from semanticflow_core.config import field_choices, field_help
 
 from ..rerun_log.config import LAYER_GROUPS, LogConfig, parse_layers
-from .common import Bar, add_coarse_flags, add_drop_invalid, coarse_config, rerun_exe
+from .common import (
+    Bar,
+    add_coarse_flags,
+    add_drop_invalid,
+    coarse_config,
+    frames_text,
+    rerun_exe,
+)
 
 
 def register(sub) -> None:
@@ -89,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         drop_invalid=args.drop_invalid,
     )
     where = f"wrote {sink.save}" if sink.save else "logged"
-    print(f"semanticflow: {where}: {count} frames of {args.scene.name}")
+    print(f"semanticflow: {where}: {frames_text(count)} of {args.scene.name}")
     if sink.save:
         print(f"open it with: {rerun_exe()} {sink.save}")
     return 0

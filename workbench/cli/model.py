@@ -8,7 +8,7 @@ from pathlib import Path
 from semanticflow_core.config import field_choices
 from semanticflow_core.errors import InputError
 
-from .common import Bar, add_drop_invalid, find_scenes
+from .common import Bar, add_drop_invalid, find_scenes, frames_text
 
 #: Validation interval when ``--val`` is given and the config sets none.
 VAL_EVERY = 250
@@ -239,6 +239,7 @@ def infer(args: argparse.Namespace) -> int:
 
     check_input_files([args.scene], [args.checkpoint])  # before torch loads (seconds)
     from semanticflow_core.data import open_scene
+    from semanticflow_core.data.scene import file_sha256, scene_marks
     from semanticflow_core.model.gate import GateConfig
     from semanticflow_core.model.infer import infer_scene
     from semanticflow_core.model.instances import InstanceConfig
@@ -267,6 +268,8 @@ def infer(args: argparse.Namespace) -> int:
                     "refine": args.refine or "none",
                     "gate": args.gate,
                     "instances": json.dumps(InstanceConfig().to_dict()),
+                    "checkpoint_sha256": file_sha256(args.checkpoint)[:16],
+                    **scene_marks(scene),
                 },
                 device=args.device,
                 progress=bar,
@@ -276,7 +279,7 @@ def infer(args: argparse.Namespace) -> int:
             )
         finally:
             bar.close()
-    print(f"wrote {args.out} ({n} frames)")
+    print(f"wrote {args.out} ({frames_text(n)})")
     return 0
 
 

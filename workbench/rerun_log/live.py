@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from semanticflow_core.atomic import check_output_file
 from semanticflow_core.coarse.config import CoarseConfig
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data.scene import Scene
@@ -84,8 +85,8 @@ def open_live_stream(sink: str | None):
     elif sink.startswith(("rerun://", "rerun+http://", "rerun+https://")):
         rec.connect_grpc(sink, default_blueprint=bp)
     elif sink.endswith(".rrd"):
-        if not Path(sink).parent.is_dir():
-            raise InputError(sink, "its folder does not exist")
+        check_output_file(sink)
+        Path(sink).parent.mkdir(parents=True, exist_ok=True)  # as for every other output
         rec.save(sink, default_blueprint=bp)
     else:
         raise InputError("--rerun", f"'{sink}' is neither a .rrd path nor a rerun+http:// URL")

@@ -7,6 +7,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from semanticflow_core.atomic import check_output_file
 from semanticflow_core.errors import InputError
 
 APP_ID = "semanticflow"
@@ -121,8 +122,7 @@ def check_sink(sink: Sink) -> None:
         out = Path(sink.save)
         if out.suffix != ".rrd":
             raise InputError(out, "a recording is saved as .rrd")
-        if not out.parent.is_dir():
-            raise InputError(out, "its folder does not exist")
+        check_output_file(out)  # a missing folder is made, as for every other output
 
 
 def open_stream(sink: Sink, blueprint, recording_id: str | None = None):
@@ -141,6 +141,7 @@ def open_stream(sink: Sink, blueprint, recording_id: str | None = None):
     elif sink.connect or sink.url:
         rec.connect_grpc(sink.url, default_blueprint=blueprint)
     elif sink.save:
+        Path(sink.save).parent.mkdir(parents=True, exist_ok=True)
         rec.save(_partial(sink.save), default_blueprint=blueprint)
     elif sink.spawn or not sink.headless:
         rec.spawn(default_blueprint=blueprint)

@@ -274,3 +274,31 @@ def test_a_wrong_length_dataset_is_named_with_its_file_and_frame(tmp_path, key, 
         f.frame(0)
     assert e.value.problem == msg
     assert e.value.source == f"{path} [frame 0, t=5]"
+
+
+def test_an_unchanged_scene_file_is_up_to_date_without_reading_a_frame(tmp_path, monkeypatch):
+    """The fast path: the sidecar records the scene file's size and modification time;
+    while they hold, no frame is read. Touched (same content, new time), the content
+    fingerprint decides; a frame changed, the labels are stale."""
+    import os
+
+    from semanticflow_core.coarse.labels_file import STALE, UP_TO_DATE, labels_status
+    from semanticflow_core.data.scene import Scene
+
+    path = write_toy_scene(tmp_path / "toy.h5", frames=3, n=N)
+    hour_ago = os.stat(path).st_mtime_ns - 3600 * 10**9
+    os.utime(path, ns=(hour_ago, hour_ago))  # older than RACY_NS when the labels are made
+    labels, cfg = tmp_path / "toy.labels.h5", CoarseConfig()
+    with open_scene(path) as scene:
+        write_labels(labels, scene, _labels(), cfg)
+    reads = []
+    digest = Scene.frame_digest
+    monkeypatch.setattr(Scene, "frame_digest", lambda s, i: reads.append(i) or digest(s, i))
+    with open_scene(path) as scene:
+        assert labels_status(labels, scene, cfg) == UP_TO_DATE and reads == []
+    os.utime(path, ns=(hour_ago + 10**9, hour_ago + 10**9))  # touched, content the same
+    with open_scene(path) as scene:
+        assert labels_status(labels, scene, cfg) == UP_TO_DATE and reads == [0, 1, 2]
+    _edit(path, 1, "lidar", lambda a: a.__setitem__((4, 0), a[4, 0] + 0.5))
+    with open_scene(path) as scene:
+        assert labels_status(labels, scene, cfg) == STALE
