@@ -1,6 +1,7 @@
 """Scene reading: pairs/s through the Dataset over a 150-frame scene, the peak memory of
 reading one pair (which should be near one pair's size, not the scene's), and the cost of
-the label sidecar's content fingerprint.
+the label sidecar's content fingerprint and of the up-to-date check that skips it while
+the scene file's size and modification time are unchanged (target: ≤ 1 % of reading).
 
 Baseline in the same run: plain h5py reading the same datasets of the same two groups,
 with no validation and no typed containers. The ratio is our reader's overhead. The
@@ -125,8 +126,22 @@ def fingerprint_table(path: Path) -> None:
                 scene.frame(i)
             scene_fingerprint(scene)
 
+    import os
+
+    from semanticflow_core.data.scene import made_from, scene_marks
+
+    old = os.stat(path).st_mtime_ns - 3600 * 10**9  # an hour old: past the racy window
+    os.utime(path, ns=(old, old))
+    with open_scene(path) as scene:
+        marks = scene_marks(scene)
+
+    def fast_check() -> None:  # an up-to-date check of an unchanged scene file
+        with open_scene(path) as scene:
+            assert made_from(marks, scene) is True
+
     t_read, t_meta = best_of(read_all, repeat=2), best_of(metadata, repeat=3)
     t_content, t_both = best_of(content, repeat=2), best_of(both, repeat=2)
+    t_fast = best_of(fast_check, repeat=5)
     table(
         f"The label sidecar's scene fingerprint ({FRAMES} frames)",
         ["what", "s", "ratio to reading every frame"],
@@ -135,6 +150,7 @@ def fingerprint_table(path: Path) -> None:
             ["metadata fingerprint (before)", t_meta, t_meta / t_read],
             ["content fingerprint, cold (an up-to-date check)", t_content, t_content / t_read],
             ["read every frame, then fingerprint (a labelling pass)", t_both, t_both / t_read],
+            ["up-to-date check, file unchanged (size, mtime)", t_fast, t_fast / t_read],
         ],
     )
 

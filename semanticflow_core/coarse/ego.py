@@ -133,6 +133,7 @@ def icp_ego_motion(
     fallback: np.ndarray | None = None,
     trace: Trace | None = None,
     frame: int | None = None,
+    index: int | None = None,
 ) -> EgoEstimate:
     """Register ``src`` (static points of t) onto ``dst`` (static points of t+1).
 
@@ -188,7 +189,10 @@ def icp_ego_motion(
         out = EgoEstimate(fallback, "previous", 0.0, float("nan"))
     else:
         out = EgoEstimate(np.eye(4), "identity", 0.0, float("nan"))
-    warnings.warn(f"ICP rejected ({reason}); using the {out.source} ego motion", stacklevel=2)
+    where = "" if index is None else f"frame {index} to {index + 1}: "  # which pair, by index
+    warnings.warn(
+        f"{where}ICP rejected ({reason}); using the {out.source} ego motion", stacklevel=2
+    )
     _trace_result(trace, frame, out)
     return out
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import __version__
 from ..data import checks
+from ..data.conventions import scene_conventions
 from ..data.scene import (  # noqa: F401 (scene_fingerprint: re-exported)
     Scene,
     SceneWriter,
@@ -116,7 +117,9 @@ def write_labels(
                 on_frame(lab)
         means = {k: v / max(count, 1) for k, v in totals.items()}
         w.set_attr("seconds_per_frame", means)
-        w.set_attr("warnings", scene_warnings(scene.timestamps, checked, sanity))
+        # the conventions of the data under the labels (data/conventions.py) beside them
+        lines = scene_warnings(scene.timestamps, checked, sanity) + scene_conventions(scene)
+        w.set_attr("warnings", lines)
         # after the labels: their pass read every frame, so the hashes are kept (before
         # it, this read the whole scene once more)
         for key, value in scene_marks(scene).items():

@@ -117,7 +117,7 @@ def label_scene(
                 init.append(inv_se3(f.pose) @ pf.pose)
             else:
                 est = icp_ego_motion(
-                    pf.points, f.points, cfg.ego, fallback=init[-1] if init else None
+                    pf.points, f.points, cfg.ego, fallback=init[-1] if init else None, index=i - 1
                 )
                 init.append(est.transform)
             c.lap("icp")
@@ -265,6 +265,7 @@ def _finish(
             fallback=None if has_poses else init[t],
             trace=trace,
             frame=cur.frame.timestamp_ns,
+            index=t,
         )
     c.lap("icp")
     if trace is not None:

@@ -186,6 +186,49 @@ def list_sweeps(folder: str | Path) -> list[Path]:
     return sorted(files, key=lambda p: natural_key(p.name))
 
 
+def read_pose_folder(folder: Path, sweeps: list[Path], fmt: str = "auto") -> PoseFile:
+    """One pose file per sweep (a common export): each file of ``folder`` holds one pose
+    in any layout :func:`~.poses.read_pose_file` reads. Matched to the sweeps by name
+    when every sweep has a pose file of its stem, else by natural order (``2`` before
+    ``10``, never a shell's ``10`` before ``2``), the counts equal."""
+    files = sorted(
+        (p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")),
+        key=lambda p: natural_key(p.name),
+    )
+    by_stem = {p.stem: p for p in files}
+    if all(sw.stem in by_stem for sw in sweeps):
+        files = [by_stem[sw.stem] for sw in sweeps]
+    elif len(files) != len(sweeps):
+        raise InputError(
+            folder,
+            f"{len(files)} pose files for {len(sweeps)} sweeps in {sweeps[0].parent} "
+            "(one pose file per sweep, matched by name or in natural order)",
+        )
+    read = [read_pose_file(p, fmt) for p in files]
+    for p, pf in zip(files, read, strict=True):
+        if len(pf) != 1:
+            raise InputError(p, f"{len(pf)} poses in one file of a pose folder (one per file)")
+    if len({pf.format for pf in read}) > 1:
+        raise InputError(folder, "the pose files mix layouts: keep one")
+    stamps = [pf.timestamps_ns for pf in read]
+    return PoseFile(
+        np.stack([pf.poses[0] for pf in read]),
+        read[0].format,
+        None if stamps[0] is None else np.concatenate(stamps),
+    )
+
+
+def read_poses(path: Path, sweeps: list[Path], fmt: str = "auto") -> PoseFile:
+    """``--poses``: a pose file with one pose per sweep, or a folder of one file each."""
+    path = Path(path)
+    pose_file = read_pose_folder(path, sweeps, fmt) if path.is_dir() else read_pose_file(path, fmt)
+    if len(pose_file) != len(sweeps):
+        raise InputError(
+            path, f"{len(pose_file)} poses for {len(sweeps)} sweeps in {sweeps[0].parent}"
+        )
+    return pose_file
+
+
 def _short(e: BaseException) -> str:
     s = str(e).splitlines()[0][:120] if str(e) else ""
     return s or type(e).__name__
@@ -390,7 +433,8 @@ def convert_points(
 ) -> PointsReport:
     """Convert the folder's sweeps into a scene file (written atomically: a failure
     leaves nothing). Warns (``warnings.warn``) when the median sweep interval is outside
-    :data:`INTERVAL_OK_S` and when invalid points were dropped."""
+    :data:`INTERVAL_OK_S`, when invalid points were dropped, and when the written scene's
+    conventions look wrong (:mod:`.conventions`: speed, direction, ground height)."""
     from ..atomic import check_output_file
 
     folder, out = Path(folder), Path(out)
@@ -399,9 +443,7 @@ def convert_points(
     n = len(sweeps)
     pose_file = None
     if poses is not None:
-        pose_file = read_pose_file(poses, cfg.pose_format)
-        if len(pose_file) != n:
-            raise InputError(poses, f"{len(pose_file)} poses for {n} sweeps in {folder}")
+        pose_file = read_poses(Path(poses), sweeps, cfg.pose_format)
     stamps, stamps_from = frame_timestamps(n, cfg, timestamps, pose_file, folder)
     X = sensor_placement(cfg, extrinsic)  # ego <- sensor
     X_inv = inv_se3(X)
@@ -455,6 +497,12 @@ def convert_points(
             if progress:
                 progress(k + 1, n)
         w.set_attr("box_dropped", box_dropped)
+    from .conventions import scene_conventions
+    from .scene import Scene
+
+    with Scene(out) as scene:  # what the written scene's poses and ground say
+        for line in scene_conventions(scene):
+            warnings.warn(f"{out}: {line}", stacklevel=2)
     if invalid:
         parts = ", ".join(f"{v} in {k}" for k, v in invalid.items())
         warnings.warn(

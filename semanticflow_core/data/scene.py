@@ -164,6 +164,17 @@ class Scene:
     def has_key(self, i: int, key: str) -> bool:
         return key in self._group(i)
 
+    def poses(self) -> np.ndarray | None:
+        """(K, 4, 4) float64, every frame's pose read alone (no points); None when a frame
+        has none."""
+        out = []
+        for i in range(len(self)):
+            g = self._group(i)
+            if "pose" not in g:
+                return None
+            out.append(checks.matrix4(self._where(i), "pose", g["pose"][()]))
+        return np.stack(out) if out else None
+
     def _where(self, i: int) -> str:
         return frame_where(self.path, i % len(self), self._keys[i])
 

@@ -364,7 +364,7 @@ def test_a_prediction_of_an_older_scene_is_flagged_stale(sim_scene, tmp_path):
     assert fresh.returncode == 0 and "stale" not in fresh.stderr
     with h5py.File(scene, "r+") as h:  # one point moves 0.5 m
         h[first]["lidar"][4, 0] += 0.5
-    for res in (run("eval", pred, "--gt", scene),
-                run("log", scene, "--pred", pred, "--frames", "0", "--save", tmp_path / "x.rrd")):  # fmt: skip
+    log = ["log", scene, "--pred", pred, "--frames", "0", "--save", tmp_path / "x.rrd"]
+    for res in (run("eval", pred, "--gt", scene), run(*log)):
         assert res.returncode == 0, res.stderr
         assert f"{pred}: stale: s.h5 changed since these predictions were made" in res.stderr

@@ -246,7 +246,8 @@ def _register_points(csub) -> None:
     p.add_argument(
         "--poses",
         type=Path,
-        help="one pose per sweep, in the frame --frame names (world<-sensor or world<-ego); "
+        help="one pose per sweep, in the frame --frame names (world<-sensor or world<-ego): "
+        "a file, or a folder of one pose file per sweep (matched by name or natural order); "
         "without it the scene has no poses and ego motion is estimated",
     )
     p.add_argument("--pose-format", choices=POSE_FORMATS, default="auto", help=h("pose_format"))

@@ -126,10 +126,13 @@ def test_write_labels_keeps_the_warnings_in_the_sidecar(tmp_path):
         labels.append(_labels(np.ones(n), np.zeros(n), ts=ts))  # everything dynamic
     write_labels(tmp_path / "s.labels.h5", scene, labels, CoarseConfig())
     lines = open_labels(tmp_path / "s.labels.h5").warnings
-    assert len(lines) == 3
+    assert len(lines) == 4
     assert lines[0].startswith("the frame interval is 0.5 s")
     assert "100%" in lines[1] and "3 of 3 frames" in lines[1]
     assert "up to 6" in lines[2] and "ego vehicle's box" in lines[2]
+    # and the data's conventions (data/conventions.py): this toy's points have no ground
+    # near z = 0
+    assert lines[3].startswith("the ground lies at z = ") and "--sensor-height" in lines[3]
 
 
 def test_an_older_sidecar_has_no_warnings(tmp_path):

@@ -31,9 +31,11 @@ TUM_NS = [1_700_000_000_050_000_000 + k * 100_000_000 for k in range(3)]
 
 
 def _world():
-    """(N, 3) world points and (N,) intensity: static, within 30 m, the ground at z = 0."""
+    """(N, 3) world points and (N,) intensity: static, within 30 m, half of them on the
+    ground at z = 0 (as a street is), half above it."""
     rng = np.random.default_rng(7)
-    w = np.c_[rng.uniform(-30, 30, (N, 2)), rng.uniform(0.0, 4.0, N)]
+    z = np.where(np.arange(N) % 2 == 0, 0.0, rng.uniform(0.3, 4.0, N))
+    w = np.c_[rng.uniform(-30, 30, (N, 2)), z]
     return w, rng.uniform(0, 255, N).astype(np.float32).round(2)
 
 
@@ -234,7 +236,7 @@ def test_the_interval_warning_at_2_hz_and_none_at_10_hz(tmp_path):
         convert_points(d, tmp_path / "a.h5", PointsConfig(rate_hz=2.0))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        rep = convert_points(d, tmp_path / "b.h5", PointsConfig(rate_hz=10.0))
+        rep = convert_points(d, tmp_path / "b.h5", PointsConfig(rate_hz=10.0, sensor_height_m=H))
         assert rep.median_interval_s == pytest.approx(0.1)
     ts = tmp_path / "t.txt"  # a timestamps file 0.3 s apart warns too
     ts.write_text("0.0\n0.3\n0.6\n")
