@@ -20,7 +20,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("losses", "eval", "coarse", "data")
 TARGET = {"losses": 0.9, "eval": 0.9, "coarse": 0.8, "data": 0.8}  # issue 32
-KILLED = {1: "killed", 3: "killed", 36: "timeout", -24: "timeout", 24: "timeout",
+#: mutmut's exit code of the tests on a mutant -> what it means (mutation_sample.py too).
+STATUS = {1: "killed", 3: "killed", 36: "timeout", -24: "timeout", 24: "timeout",
           152: "timeout", 255: "timeout", 0: "survived", 5: "no tests", 33: "no tests",
           34: "skipped", None: "not checked"}  # fmt: skip
 
@@ -31,7 +32,7 @@ def results(mutants: Path) -> dict[str, dict[str, str]]:
     for meta in sorted(mutants.rglob("*.py.meta")):
         rel = meta.relative_to(mutants).as_posix()[: -len(".meta")]
         codes = json.loads(meta.read_text()).get("exit_code_by_key", {})
-        out[rel] = {k: KILLED.get(v, "suspicious") for k, v in codes.items()}
+        out[rel] = {k: STATUS.get(v, "suspicious") for k, v in codes.items()}
     return out
 
 

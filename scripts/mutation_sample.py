@@ -17,11 +17,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("losses", "eval", "coarse", "data")
+from mutation_report import PACKAGES, ROOT, STATUS  # one table of mutmut's exit codes
 
-
-KILLED = {1, 3, 24, -24, 36, 152, 255}  # mutmut's exit codes for killed and timeout
+KILLED = {code for code, status in STATUS.items() if status in ("killed", "timeout")}
 
 
 def names_by_package(mutants: Path) -> tuple[dict[str, list[str]], dict[str, int | None]]:

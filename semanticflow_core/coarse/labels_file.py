@@ -47,19 +47,25 @@ def default_labels_path(scene_path: Path) -> Path:
 UP_TO_DATE = "up to date"
 #: ... of one made from other content of the scene (a point or a pose changed since).
 STALE = "stale"
+#: ... of the label file of another scene (none of its timestamps are the scene's).
+ANOTHER_SCENE = "another scene"
 
 
 def labels_status(path: Path, scene: Scene, cfg: CoarseConfig | None = None) -> str:
     """Whether ``path`` holds labels of this scene's current content (made with ``cfg``
     when given): :data:`UP_TO_DATE`, :data:`STALE` (the scene changed since), or why
-    not: "missing", "unreadable", "another config", "another frame count"."""
+    not: "missing", "unreadable", :data:`ANOTHER_SCENE`, "another config", "another frame
+    count"."""
     if not path.is_file():
         return "missing"
     try:
         with h5py.File(path, "r") as f:
             attrs, frames = dict(f.attrs), len(f)
+            stamps = {int(k) for k in f.keys() if k.isdigit()}
     except OSError:
         return "unreadable"
+    if attrs.get("kind") == KIND and stamps and not stamps & set(scene.timestamps):
+        return ANOTHER_SCENE
     if cfg is not None and attrs.get("config_digest") != cfg.digest():
         return "another config"
     if frames != len(scene):

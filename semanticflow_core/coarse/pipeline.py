@@ -121,7 +121,11 @@ def label_scene(
                 )
                 init.append(est.transform)
             c.lap("icp")
-        poses.append(f.pose if has_poses else chain_pose(poses[-1] if poses else None, init))
+        poses.append(
+            f.pose
+            if has_poses
+            else chain_pose(poses[-1] if poses else None, init[-1] if init else None)
+        )
         dufo.integrate(f.points[~g], poses[-1], f.sensor_pose)
         c.lap("dufomap")
         for k, v in c.seconds.items():
@@ -207,13 +211,13 @@ def _far_ratio(
     return out
 
 
-def chain_pose(prev: np.ndarray | None, motions: list[np.ndarray]) -> np.ndarray:
+def chain_pose(prev: np.ndarray | None, motion: np.ndarray | None) -> np.ndarray:
     """World←ego pose of the next frame of a scene without poses: the previous pose
-    composed with the inverse of the last ego motion (which maps t−1's coordinates into
-    t's); the identity for the first frame."""
-    if prev is None:
+    composed with the inverse of the ego motion from it (which maps t−1's coordinates
+    into t's); the identity for the first frame (``prev`` None)."""
+    if prev is None or motion is None:
         return np.eye(4)
-    return prev @ inv_se3(motions[-1])
+    return prev @ inv_se3(motion)
 
 
 def neighbour_motion(motions: list[np.ndarray], t: int, j: int) -> np.ndarray | None:

@@ -34,7 +34,7 @@ def label_frames(
     they pass), so a caller streaming a long range holds a few frames at a time.
     """
     if context < 0:
-        raise InputError("label_frames", f"context must be >= 0, got {context}")
+        raise InputError("context", f"must be 0 or more, got {context}")
     lo, hi = max(start - context, 0), min(stop + context, len(scene))
     view = SceneRange(scene, lo, hi)
     for k, lab in enumerate(label_scene(view, cfg, trace, progress)):

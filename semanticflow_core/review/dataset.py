@@ -14,16 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
-from ..coarse.config import CoarseConfig
-from ..coarse.labels_file import LabelsFile
 from ..data.scene import Scene
 from ..geometry import transform_points
 from .report import ReviewConfig
-from .scene import reviewed_frames
+from .scene import ReviewInputs, reviewed_frames
 from .tracks import EntryFacts, FailureTrack, TrackConfig, build_tracks, entry_facts
 
 
@@ -127,18 +124,13 @@ def review_scene_tracks(
     scene: Scene,
     cfg: ReviewConfig | None = None,
     track_cfg: TrackConfig | None = None,
-    labels: LabelsFile | None = None,
-    pred_path: str | Path | None = None,
-    compare_path: str | Path | None = None,
-    frames: range | None = None,
-    coarse: CoarseConfig | None = None,
-    context: int = 3,
+    inputs: ReviewInputs | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> SceneTracks:
-    """Review ``frames`` (default: all) of ``scene`` and group its failures into tracks
-    (module docstring). Raises :class:`InputError` as :func:`.scene.reviewed_frames` does."""
-    src = reviewed_frames(scene, cfg, labels, pred_path, frames, coarse, context, progress,
-                          compare_path)  # fmt: skip
+    """Review ``inputs.frames`` of ``scene`` and group its failures into tracks (module
+    docstring). Raises :class:`InputError` as :func:`.scene.reviewed_frames` does."""
+    inputs = inputs or ReviewInputs()
+    src = reviewed_frames(scene, cfg, inputs, progress)
     cfg = cfg or ReviewConfig()
     facts: list[EntryFacts] = []
     reviewed = with_gt = 0
@@ -151,9 +143,10 @@ def review_scene_tracks(
     source = src.labels
     tracks = build_tracks(scene.path.name, facts, track_cfg)
     return SceneTracks(
-        str(scene.path), source, None if labels is None else str(labels.path),
-        None if pred_path is None else str(pred_path),
-        None if compare_path is None else str(compare_path), reviewed, with_gt, tuple(tracks),
+        str(scene.path), source, None if inputs.labels is None else str(inputs.labels.path),
+        None if inputs.pred_path is None else str(inputs.pred_path),
+        None if inputs.compare_path is None else str(inputs.compare_path), reviewed, with_gt,
+        tuple(tracks),
     )  # fmt: skip
 
 

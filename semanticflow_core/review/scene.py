@@ -64,26 +64,40 @@ class ReviewSource:
     frames: Iterator[ReviewedFrame]
 
 
+@dataclass(frozen=True)
+class ReviewInputs:
+    """What a review reads besides the scene: the labels (None: computed in memory with
+    ``coarse`` over ``context`` frames around the wanted ones), model A's predictions and
+    model B's (an A/B review: where B is worse than A, better with ``improved``), and the
+    frames (None: all)."""
+
+    labels: LabelsFile | None = None
+    pred_path: str | Path | None = None
+    compare_path: str | Path | None = None
+    frames: range | None = None
+    coarse: CoarseConfig | None = None
+    context: int = 3
+    improved: bool = False
+
+
 def reviewed_frames(
     scene: Scene,
     cfg: ReviewConfig | None = None,
-    labels: LabelsFile | None = None,
-    pred_path: str | Path | None = None,
-    frames: range | None = None,
-    coarse: CoarseConfig | None = None,
-    context: int = 3,
+    inputs: ReviewInputs | None = None,
     progress: Callable[[int, int], None] | None = None,
-    compare_path: str | Path | None = None,
-    improved: bool = False,
 ) -> ReviewSource:
-    """Review ``frames`` (default: all) of ``scene`` one at a time (module doc). With
-    ``compare_path`` (model B's predictions; ``pred_path`` is A's) the entries are the
-    A/B review's of :mod:`.compare`: where B is worse than A (better, ``improved``).
+    """Review ``inputs.frames`` of ``scene`` one at a time (module doc). With
+    ``inputs.compare_path`` the entries are the A/B review's of :mod:`.compare`.
 
     Every input is checked here, before the first frame: raises :class:`InputError` when
     no wanted frame has a successor, when there is neither ground truth nor
     ``pred_path``, or when a file does not fit the scene.
     """
+    inputs = inputs or ReviewInputs()
+    labels, pred_path, compare_path = inputs.labels, inputs.pred_path, inputs.compare_path
+    frames, coarse, context, improved = (
+        inputs.frames, inputs.coarse, inputs.context, inputs.improved
+    )  # fmt: skip
     if compare_path is not None and pred_path is None:
         raise InputError("--compare", "needs --pred: A's predictions, to compare B's with")
     n = len(scene)
@@ -145,20 +159,13 @@ def reviewed_frames(
 def review_scene(
     scene: Scene,
     cfg: ReviewConfig | None = None,
-    labels: LabelsFile | None = None,
-    pred_path: str | Path | None = None,
-    frames: range | None = None,
-    coarse: CoarseConfig | None = None,
-    context: int = 3,
+    inputs: ReviewInputs | None = None,
     progress: Callable[[int, int], None] | None = None,
-    compare_path: str | Path | None = None,
-    improved: bool = False,
 ) -> ReviewReport:
-    """Review ``frames`` (default: all) of ``scene`` and rank the failures (module doc;
-    the arguments and errors are :func:`reviewed_frames`')."""
-    cfg = cfg or ReviewConfig()
-    src = reviewed_frames(scene, cfg, labels, pred_path, frames, coarse, context, progress,
-                          compare_path, improved)  # fmt: skip
+    """Review ``inputs.frames`` of ``scene`` and rank the failures (module doc; the
+    errors are :func:`reviewed_frames`')."""
+    cfg, inputs = cfg or ReviewConfig(), inputs or ReviewInputs()
+    src = reviewed_frames(scene, cfg, inputs, progress)
     entries: list[ReviewEntry] = []
     reviewed: list[tuple[int, int, bool]] = []
     for r in src.frames:
@@ -166,6 +173,6 @@ def review_scene(
         reviewed.append((r.inputs.index, r.inputs.timestamp_ns, r.inputs.has_gt))
     return rank(
         entries, reviewed, str(scene.path), src.labels,
-        None if pred_path is None else str(pred_path), cfg,
-        None if compare_path is None else str(compare_path),
+        None if inputs.pred_path is None else str(inputs.pred_path), cfg,
+        None if inputs.compare_path is None else str(inputs.compare_path),
     )  # fmt: skip

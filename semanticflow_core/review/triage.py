@@ -112,17 +112,21 @@ def set_mark(
     track: str,
     mark: str,
     who: str,
-    note: str = "",
+    note: str | None = None,
     when: str | None = None,
 ) -> Mark:
     """Mark track ``track`` (an id the database holds) as ``mark`` (one of
-    :data:`MARKS`), replacing an earlier mark."""
+    :data:`MARKS`), replacing an earlier mark; ``note`` None keeps the earlier mark's
+    note (a new mark must not silently erase what someone wrote), "" clears it."""
     if mark not in MARKS:
         raise InputError("--mark", f"must be one of {', '.join(MARKS)}, got {mark!r}")
-    m = Mark(track, mark, note or "", who, when or now_utc())
     with _write(conn):
         if conn.execute("SELECT 1 FROM tracks WHERE id = ?", (track,)).fetchone() is None:
             raise InputError("--mark", f"no track {track!r} in this triage database")
+        if note is None:
+            row = conn.execute("SELECT note FROM marks WHERE id = ?", (track,)).fetchone()
+            note = row[0] if row else ""
+        m = Mark(track, mark, note, who, when or now_utc())
         conn.execute(
             "INSERT OR REPLACE INTO marks VALUES (?, ?, ?, ?, ?)",
             (m.id, m.mark, m.note, m.who, m.at_utc),

@@ -17,7 +17,7 @@ from .config import WorldConfig
 from .mesh import Mesh, box, cylinder, merge
 
 if TYPE_CHECKING:
-    from .world import Terrain
+    from .terrain import Terrain
 
 # What a return hit, per point (a debug label, not written to the scene file): the tests
 # find each kind of street element by it.

@@ -15,7 +15,7 @@ from semanticflow_core.eval.segmentation import binary_counts, iou_matrix
 from semanticflow_core.review.frame import connected_segments, review_inputs
 from semanticflow_core.review.kinds import review_frame
 from semanticflow_core.review.report import GT_KINDS, ReviewConfig, rank, severity
-from semanticflow_core.review.scene import review_scene
+from semanticflow_core.review.scene import ReviewInputs, review_scene
 from tests.conftest import toy_frame
 from tests.review_sample import sample4
 
@@ -186,7 +186,7 @@ def real(tmp_path_factory):
     scene_path, labels_path = sample4(tmp_path_factory)
     scene = open_scene(scene_path)
     labels = open_labels(labels_path, scene)
-    return scene, labels, review_scene(scene, CFG, labels)
+    return scene, labels, review_scene(scene, CFG, ReviewInputs(labels))
 
 
 def test_real_entries_agree_with_direct_metrics(real):

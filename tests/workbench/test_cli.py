@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 
 from semanticflow_core import __version__
 from semanticflow_core.data import open_scene
-from tests.conftest import toy_frame, write_toy_scene
+from tests.conftest import strip_flow_labels, toy_frame, write_toy_scene
 from tests.pixels import count, rgb
 from workbench.cli import main
 
@@ -118,6 +119,29 @@ def test_the_small_mistakes_of_a_first_trial(sim_scene, tmp_path):
     res = run("log", sim_scene, "--frames", "0", "--context", "0", "--save", out)
     assert res.returncode == 0, res.stderr
     assert out.is_file() and "1 frame of" in res.stdout
+    # errors name the flag the user typed, not the config field behind it
+    log = ["log", sim_scene, "--frames", "0", "--save", tmp_path / "x.rrd"]
+    _one_line_error(run(*log, "--context", "-1"), "--context: must be 0 or more, got -1")
+    _one_line_error(run(*log, "--arrow-every", "-3"), "--arrow-every: must be >= 1, got -3")
+    # label --out onto another scene's sidecar is refused, the sidecar left as it was
+    other = write_toy_scene(tmp_path / "other.h5", frames=3)
+    assert run("label", other).returncode == 0
+    theirs = tmp_path / "other.labels.h5"
+    before = theirs.read_bytes()
+    _one_line_error(run("label", sim_scene, "--out", theirs), "is the label file of another")
+    assert theirs.read_bytes() == before
+    # eval of one scene's prediction against another names both (as log does)
+    ckpt = Path(__file__).resolve().parents[2] / "checkpoints" / "tiny.pt"
+    bare = strip_flow_labels(sim_scene, tmp_path / "bare.h5")
+    pred = tmp_path / "bare.pred.h5"
+    assert run("infer", bare, "--checkpoint", ckpt, "--out", pred).returncode == 0
+    _one_line_error(run("eval", pred, "--gt", other), "the prediction of bare.h5, not of other.h5")
+    # plot --instances needs no flow labels; the error plot does, and says so
+    png = tmp_path / "i.png"
+    res = run("plot", bare, "--frame", "0", "--pred", pred, "--instances", "--out", png)
+    assert res.returncode == 0 and png.is_file(), res.stderr
+    _one_line_error(run("plot", bare, "--frame", "0", "--pred", pred, "--out", tmp_path / "e.png"),
+                    "no ground-truth flow for the error plot")  # fmt: skip
 
 
 def test_user_errors_are_one_line(tmp_path):
@@ -212,3 +236,20 @@ def test_bad_config_files(tmp_path):
         "SimConfig.lidar: must be an object of LidarConfig fields, got None",
     )
     assert not (tmp_path / "o").exists()
+
+
+def test_a_warning_never_lands_on_a_progress_bar_s_line(capsys):
+    """`--drop-invalid`'s warning once continued the bar's line; the bar is now cleared
+    (a carriage return and blanks), the warning written, the bar drawn again below."""
+    from tqdm import tqdm
+
+    from workbench.cli import _one_line_warning
+
+    bar = tqdm(total=3, desc="label", file=sys.stderr, mininterval=0)
+    bar.update(1)
+    _one_line_warning("dropped 3 invalid points", UserWarning, "x.py", 1)
+    bar.close()
+    err = capsys.readouterr().err
+    before = err.split("semanticflow: warning: dropped 3 invalid points\n")[0]
+    assert before == "" or before.endswith(("\r", "\n")), repr(before[-60:])
+    assert "1/3" in before  # the bar was drawn before the warning

@@ -212,7 +212,7 @@ def test_the_recording_holds_the_sweeps(pipeline):
 
 def test_the_harm_report_of_a_static_world_is_small(pipeline):
     _, printed, _, _, _, metrics = pipeline
-    assert f"harm without flow labels ({FRAMES - 1} pairs)" in printed["eval"]
+    assert f"harm ({FRAMES - 1} pairs; it needs no flow labels)" in printed["eval"]
     m = json.loads(metrics.read_text())
     h = m["harm"]["pooled"]
     assert m["frames"] == 0 and h["pairs"] == FRAMES - 1 and h["points"] > 1000

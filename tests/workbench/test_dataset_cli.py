@@ -123,8 +123,11 @@ def _datasets(path) -> dict:
 
 
 def _attrs(path) -> dict:
-    with h5py.File(path) as f:  # the stage timings are the only attribute a run changes
-        return {k: v for k, v in f.attrs.items() if k != "seconds_per_frame"}
+    # A run changes only the stage timings and the scene file's identity (its copy's
+    # modification time) and when it was marked; the content fingerprint stays.
+    run_only = ("seconds_per_frame", "scene_identity", "scene_marked_ns")
+    with h5py.File(path) as f:
+        return {k: v for k, v in f.attrs.items() if k not in run_only}
 
 
 def test_label_on_ray_gives_the_serial_labels(sim_scene, tmp_path):

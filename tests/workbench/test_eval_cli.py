@@ -247,7 +247,7 @@ def test_eval_without_flow_labels_prints_the_harm_report(tmp_path):
     scene, pred = _harm_scene(tmp_path)
     res = run("eval", pred, "--gt", scene, "--json", tmp_path / "m.json")
     assert res.returncode == 0, res.stderr
-    assert "harm without flow labels (1 pairs)" in res.stdout
+    assert "harm (1 pair; it needs no flow labels)" in res.stdout
     assert "no label sidecar" in res.stdout and "BS" not in res.stdout
     m = json.loads((tmp_path / "m.json").read_text())
     assert m["frames"] == 0
@@ -315,7 +315,7 @@ def test_eval_without_flow_labels_prints_the_motion_score(sim_scene, tmp_path):
             g.create_dataset("label", data=dynamic_objects(pair))
     res = run("eval", pred, "--gt", bare, "--json", tmp_path / "m.json")
     assert res.returncode == 0, res.stderr
-    assert "motion without flow labels (3 pairs)" in res.stdout
+    assert "motion (3 pairs; it needs no flow labels)" in res.stdout
     assert "worst objects (most points left short)" in res.stdout
     m = json.loads((tmp_path / "m.json").read_text())["motion"]["pooled"]
     assert m["pairs"] == 3 and m["short"] > 0.5 * m["points"] > 0

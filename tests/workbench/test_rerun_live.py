@@ -52,9 +52,9 @@ def test_validation_frame_shows_the_model_of_that_step(runs):
     with open_scene(runs / "scene.h5") as scene:
         frame = scene.num_pairs // 2
         pair = scene.pair(frame)
-        lab = next(label_frames(scene, frame, frame + 2, cfg.coarse, context=2))[1]
+    # the scene has poses: the model gets their ego motion, on every route
     pred = predict_pair(
-        model, pair, cfg.data.range_m, cfg.data.remove_ground, ego_motion=lab.ego_motion
+        model, pair, cfg.data.range_m, cfg.data.remove_ground, ego_motion=pair.ego_motion
     )
     v = arrow_vectors(pair.frame0.points, pred.flow, pair.ego_motion, LogConfig())
     sel = arrow_selection(v, LogConfig())

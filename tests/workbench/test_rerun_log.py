@@ -111,9 +111,10 @@ def test_predicted_flow_equals_the_models_output(logged):
     cfg = LogConfig()
     instances = 0
     for i, st in zip(FRAMES, states, strict=True):
+        # the scene has poses: the model gets their ego motion, as infer gives it
         pred = predict_pair(
             setup.model, st.pair, setup.crop_m, setup.remove_ground,
-            ego_motion=st.labels.ego_motion,
+            ego_motion=st.pair.ego_motion,
         )  # fmt: skip
         pts = st.pair.frame0.points
         # Drawn with the frame's true ego motion (the scene has poses), the rule both
@@ -263,7 +264,10 @@ def test_bad_input_is_one_line_and_leaves_no_recording(tmp_path):
     _one_line_error(
         run("log", SCENE, "--checkpoint", CKPT, "--preset", "paper", "--save", out), "preset"
     )
-    _one_line_error(run("log", SCENE, "--save", tmp_path / "no" / "x.rrd"), "does not exist")
+    a_file = tmp_path / "a_file"  # a missing folder is made; a file in the way is refused
+    a_file.write_text("x")
+    _one_line_error(run("log", SCENE, "--save", a_file / "x.rrd"), "is a file, not a folder")
+    a_file.unlink()
     import os
 
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}

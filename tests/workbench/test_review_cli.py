@@ -10,7 +10,7 @@ import pytest
 
 from semanticflow_core.coarse.labels_file import open_labels
 from semanticflow_core.data import SceneWriter, open_scene
-from semanticflow_core.review.scene import review_scene
+from semanticflow_core.review.scene import ReviewInputs, review_scene
 from tests.review_sample import sample4
 from workbench.cli import main
 from workbench.cli.review import frame_runs
@@ -61,7 +61,7 @@ def test_review_prints_the_tables_and_writes_the_json(sample, tmp_path, capsys):
     assert [row.split(" | ")[0] for row in top] == ["| 1", "| 2", "| 3"]
     rep = json.loads(out_json.read_text())
     with open_scene(scene) as s:
-        direct = review_scene(s, labels=open_labels(labels, s)).to_json()
+        direct = review_scene(s, inputs=ReviewInputs(open_labels(labels, s))).to_json()
     assert [{k: v for k, v in e.items() if k != "commands"} for e in rep["entries"]] == direct[
         "entries"
     ]

@@ -10,7 +10,7 @@ from streamlit.testing.v1 import AppTest  # noqa: E402
 
 from semanticflow_core.coarse.labels_file import open_labels  # noqa: E402
 from semanticflow_core.data import open_scene  # noqa: E402
-from semanticflow_core.review.scene import review_scene  # noqa: E402
+from semanticflow_core.review.scene import ReviewInputs, review_scene  # noqa: E402
 from tests.review_sample import sample4  # noqa: E402
 from workbench.tune import review_page  # noqa: E402
 
@@ -25,7 +25,7 @@ def _app(scene):
 def sample(tmp_path_factory):
     scene, labels = sample4(tmp_path_factory)
     with open_scene(scene) as s:
-        rep = review_scene(s, labels=open_labels(labels, s))
+        rep = review_scene(s, inputs=ReviewInputs(open_labels(labels, s)))
     return scene, labels, rep
 
 

@@ -38,11 +38,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning on a line of its own: with a progress bar drawn, the bar is cleared,
+    the line written and the bar redrawn below it (a bar leaves its line open)."""
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is not None and getattr(tqdm.tqdm, "_instances", None):
+        with tqdm.tqdm.external_write_mode(file=sys.stderr):
+            print(f"semanticflow: warning: {message}", file=sys.stderr)
+        return
     print(f"semanticflow: warning: {message}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     warnings.showwarning = _one_line_warning
     func: Callable[[argparse.Namespace], int] = args.func
     try:
@@ -51,12 +59,28 @@ def main(argv: list[str] | None = None) -> int:
         return func(args) or 0
     except InputError as e:
         _close_bars()
-        print(f"semanticflow: error: {e}", file=sys.stderr)
+        print(f"semanticflow: error: {_as_flag(e, parser, args)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         _close_bars()
         print("semanticflow: interrupted (no partial output was left)", file=sys.stderr)
         return 130
+
+
+def _as_flag(e: InputError, parser: argparse.ArgumentParser, args) -> InputError:
+    """``e`` naming the command's flag where it names a config field the flag sets
+    (``LogConfig.arrow_every`` -> ``--arrow-every``, ``context`` -> ``--context``): the
+    user typed the flag, not the field."""
+    source = e.source or ""
+    field = source.split(".", 1)[1] if source.split(".", 1)[0].endswith("Config") else source
+    if not field.isidentifier():
+        return e
+    flag = "--" + field.replace("_", "-")
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    command = sub.choices.get(getattr(args, "command", None)) if sub else None
+    if command is None or flag not in command._option_string_actions:
+        return e
+    return InputError(flag, e.problem)
 
 
 def _close_bars() -> None:

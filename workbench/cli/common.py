@@ -48,9 +48,13 @@ class Bar:
             self.bar.close()
 
 
+def plural(n: int, word: str) -> str:
+    """``n`` and ``word``, with an s unless n is 1 (the tools say "1 frame", not "1 frames")."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
 def frames_text(n: int) -> str:
-    """``n`` with "frame" or "frames" (the tools say "1 frame", not "1 frames")."""
-    return f"{n} frame" if n == 1 else f"{n} frames"
+    return plural(n, "frame")
 
 
 def add_drop_invalid(p) -> None:

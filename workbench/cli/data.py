@@ -411,8 +411,13 @@ def plot(args: argparse.Namespace) -> int:
             from semanticflow_core.eval.evaluate import read_prediction
 
             pair = scene.pair(args.frame)
-            if pair.frame0.flow is None or pair.ego_motion is None:
-                raise InputError(args.scene, f"frame {args.frame} has no ground-truth flow")
+            no_gt = pair.frame0.flow is None or pair.ego_motion is None
+            if no_gt and not args.instances:  # the error plot needs it; --instances does not
+                raise InputError(
+                    args.scene,
+                    f"frame {args.frame} has no ground-truth flow for the error plot "
+                    "(--instances draws the predicted instances without it)",
+                )
             ts, n = pair.frame0.timestamp_ns, pair.frame0.num_points
             try:
                 with h5py.File(args.pred, "r") as f:

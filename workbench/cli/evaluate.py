@@ -144,10 +144,12 @@ def run(args: argparse.Namespace) -> int:
         resolve_sidecar,
         sidecar_frames,
     )
+    from .review_commands import check_predictions_scene
 
     region = REGION_PRESETS[args.region]
     harm, motion = HarmConfig(region=region), MotionConfig(region=region)
     with open_scene(args.gt, args.drop_invalid) as scene:
+        check_predictions_scene(args.pred, scene, range(len(scene)))  # names both scenes
         labels, note = resolve_sidecar(args.gt, args.labels, scene)
         frame = None if labels is None else sidecar_frames(labels)
         rep = evaluate(

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import plural
+
 #: Instances listed under the pooled summary, at most.
 TOP_INSTANCES = 10
 
@@ -110,7 +112,8 @@ def format_motion(motion: dict, cfg, note: str, per_pair: bool, top: int = TOP_I
     pooled = motion["pooled"]
     thr = cfg.short_threshold_m
     lines = [
-        f"motion without flow labels ({pooled['pairs']} pairs): each object the coarse stage "
+        f"motion ({plural(pooled['pairs'], 'pair')}; it needs no flow labels): each object "
+        "the coarse stage "
         "or the model calls dynamic, registered rigidly onto t+1 (ICP from several starts); "
         f"short: its points the predicted flow leaves more than {thr:g} m from that fit; "
         "unverified: points of objects with no fit",
@@ -175,7 +178,8 @@ def format_harm(harm: dict, cfg, note: str, per_pair: bool) -> str:
     pooled, thr = harm["pooled"], cfg.deviation_thresholds_m
     box = 2 * cfg.region.half_extent_m
     lines = [
-        f"harm without flow labels ({pooled['pairs']} pairs): d = ‖F − F_ego‖ over the "
+        f"harm ({plural(pooled['pairs'], 'pair')}; it needs no flow labels): d = ‖F − F_ego‖ "
+        "over the "
         f"non-ground points in the {box:g} m box, F_ego from the poses (d > x: share of "
         "the points; static: the points ψ calls static, and the share of them with d > "
         f"{cfg.harm_threshold_m:g} m)",

@@ -83,7 +83,13 @@ def label_one(
 
 def run(args: argparse.Namespace) -> int:
     from semanticflow_core.atomic import atomic_path
-    from semanticflow_core.coarse.labels_file import STALE, UP_TO_DATE, labels_status, open_labels
+    from semanticflow_core.coarse.labels_file import (
+        ANOTHER_SCENE,
+        STALE,
+        UP_TO_DATE,
+        labels_status,
+        open_labels,
+    )
     from semanticflow_core.coarse.report import quality_report
     from semanticflow_core.data import Scene, open_scene
 
@@ -101,6 +107,11 @@ def run(args: argparse.Namespace) -> int:
     for s, o in jobs:  # fail before any work on a bad argument
         with open_scene(s, args.drop_invalid) as scene:  # the dropped points' warning
             status = "forced" if args.force else labels_status(o, scene, cfg)
+        if status == ANOTHER_SCENE:  # never overwrite another scene's labels unasked
+            raise InputError(
+                o, f"is the label file of another scene, not of {s.name}: give another "
+                "--out, or --force to overwrite it",
+            )  # fmt: skip
         if status == UP_TO_DATE:  # no worker, no Ray for it
             results.append((UP_TO_DATE, o, {}))
             continue

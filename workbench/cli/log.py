@@ -207,7 +207,7 @@ def _reader(files: ExitStack, path: Path | None, scene, wanted: list[int]):
     from semanticflow_core.eval.evaluate import open_predictions
     from semanticflow_core.inspect.predictions import file_prediction
 
-    from .review import check_predictions_scene
+    from .review_commands import check_predictions_scene
 
     check_predictions_scene(path, scene, wanted)  # another scene's: name both
     f = files.enter_context(open_predictions(path, scene, wanted))

@@ -45,7 +45,10 @@ def add_dataset_flags(p) -> None:
         "--mark", nargs=2, metavar=("ID", "MARK"),
         help=f"mark a track: MARK is one of {', '.join(_MARKS)} (marked tracks are hidden)",
     )  # fmt: skip
-    g.add_argument("--note", help="with --mark: a note for the relabel queue")
+    g.add_argument(
+        "--note", help="with --mark: a note for the relabel queue (without: the earlier note "
+        "stays; --note '' clears it)",
+    )  # fmt: skip
     g.add_argument("--all", action="store_true", help="show the marked tracks too, with marks")
     g.add_argument(
         "--export", type=Path, metavar="QUEUE.csv",
@@ -106,8 +109,9 @@ def review_one(
     from semanticflow_core.data.scene_range import parse_frames
     from semanticflow_core.review.dataset import review_scene_tracks
     from semanticflow_core.review.report import ReviewConfig
+    from semanticflow_core.review.scene import ReviewInputs
 
-    from .review import check_predictions_scene
+    from .review_commands import check_predictions_scene
 
     labels_path, pred, compare = scene_inputs(scene_path, pred_dir, compare_dir)
     if compare is not None and pred is None:
@@ -117,10 +121,8 @@ def review_one(
         rng = parse_frames(frames, len(scene))
         for p in (pred, compare):
             check_predictions_scene(p, scene, rng)
-        st = review_scene_tracks(
-            scene, ReviewConfig.from_dict(cfg_json), labels=labels, pred_path=pred,
-            compare_path=compare, frames=rng,
-        )  # fmt: skip
+        inputs = ReviewInputs(labels, pred, compare, rng)
+        st = review_scene_tracks(scene, ReviewConfig.from_dict(cfg_json), inputs=inputs)
     return {
         "scene": str(scene_path),
         "labels": st.labels,
@@ -135,7 +137,7 @@ def review_one(
 def track_commands(r, flags: tuple[str, ...] = ()) -> dict[str, str]:
     """The commands that open a track's worst frame in Rerun and Viser (the single-scene
     review's, :func:`.review.open_commands`; both models in an A/B review)."""
-    from .review import ab_commands, open_commands, pred_checkpoint
+    from .review_commands import ab_commands, open_commands, pred_checkpoint
 
     ck = pred_checkpoint(r.pred) if r.source != "labels" else None
     if r.compare is not None:
@@ -168,8 +170,9 @@ def run_dataset(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise InputError(path, "no triage database here (run `semanticflow review DIR`)")
         with closing(triage.connect(path)) as conn:
-            m = triage.set_mark(conn, track, mark, getpass.getuser(), args.note or "")
-        print(f"marked {m.id} {m.mark} (by {m.who}, {m.at_utc}) in {path}")
+            m = triage.set_mark(conn, track, mark, getpass.getuser(), args.note)
+        kept = f"; its note kept: {m.note!r}" if args.note is None and m.note else ""
+        print(f"marked {m.id} {m.mark} (by {m.who}, {m.at_utc}) in {path}{kept}")
         return 0
     status = 0
     if args.scene:
@@ -257,7 +260,7 @@ def format_tracks(rows, marked, top: int, show_all: bool, scenes, db: Path) -> s
     from semanticflow_core.review.overview import format_overview
     from semanticflow_core.review.triage import open_rows
 
-    from .review import _cell
+    from .review_commands import cell as _cell
 
     n_frames = sum(s["frames"] for s in scenes)
     n_gt = sum(s["with_gt"] for s in scenes)

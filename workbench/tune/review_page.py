@@ -27,9 +27,9 @@ from semanticflow_core.config import field_specs
 from semanticflow_core.errors import InputError
 from semanticflow_core.review.report import ReviewConfig, ReviewEntry, ReviewReport
 from workbench import palette
-from workbench.cli.review import (
+from workbench.cli.review import entry_checkpoint
+from workbench.cli.review_commands import (
     check_predictions_scene,
-    entry_checkpoint,
     log_args,
     open_commands,
     pred_checkpoint,
@@ -47,13 +47,13 @@ def _report(
     from semanticflow_core.coarse.labels_file import open_labels
     from semanticflow_core.data import open_scene
     from semanticflow_core.data.scene_range import parse_frames
-    from semanticflow_core.review.scene import review_scene
+    from semanticflow_core.review.scene import ReviewInputs, review_scene
 
     with open_scene(scene) as s:
         lab = open_labels(labels, s) if labels else None
         rng = parse_frames(frames or None, len(s), "frames")
         check_predictions_scene(pred, s, rng)
-        return review_scene(s, ReviewConfig.from_dict(cfg), lab, pred, rng)
+        return review_scene(s, ReviewConfig.from_dict(cfg), ReviewInputs(lab, pred, frames=rng))
 
 
 @st.cache_data(show_spinner=False, max_entries=8)

@@ -133,9 +133,9 @@ def test_neighbours_land_on_frame_t_under_a_turning_ego():
 
 def test_poses_chained_from_ego_motions_are_the_true_ones():
     poses, _, motions = _turning_drive()
-    chained = [chain_pose(None, [])]
+    chained = [chain_pose(None, None)]
     for k in range(1, len(poses)):
-        chained.append(chain_pose(chained[-1], motions[:k]))
+        chained.append(chain_pose(chained[-1], motions[k - 1]))
     for T, got in zip(poses, chained, strict=True):
         np.testing.assert_allclose(got, inv_se3(poses[0]) @ T, atol=1e-9)
 

@@ -82,3 +82,16 @@ def test_two_writers_at_once_lose_no_mark(tmp_path):
                for i in range(100))  # fmt: skip
     assert {m.who for m in marks.values()} == {"writer0", "writer50"}
     assert all(marks[f"id{i:04d}"].note == str(i) for i in range(100))
+
+
+def test_a_new_mark_without_a_note_keeps_the_earlier_note(tmp_path):
+    """`review --mark ID ok` once erased the note written with the first mark."""
+    conn = triage.connect(tmp_path / "t.sqlite")
+    triage.store_tracks(conn, [_row(1)], ["s.h5"])
+    triage.set_mark(conn, "id0001", "label-bug", "ana", "the car behind the bus")
+    assert triage.set_mark(conn, "id0001", "ok", "ben").note == "the car behind the bus"
+    assert triage.marks(conn)["id0001"] == triage.Mark(
+        "id0001", "ok", "the car behind the bus", "ben", triage.marks(conn)["id0001"].at_utc
+    )
+    assert triage.set_mark(conn, "id0001", "ok", "ben", "").note == ""  # cleared on purpose
+    assert triage.set_mark(conn, "id0001", "ok", "ben").note == ""
