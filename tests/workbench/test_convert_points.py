@@ -249,7 +249,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, user_folder):
 def test_a_2_hz_folder_warns_in_one_line(user_folder, tmp_path, capsys):
     root, _, _ = user_folder
     out = tmp_path / "slow.h5"
-    assert main(["convert", "points", str(root / "sweeps"), str(out), "--rate", "2"]) == 0
+    argv = ["convert", "points", str(root / "sweeps"), str(out), "--rate", "2"]
+    assert main([*argv, "--sensor-height", "1.8"]) == 0  # its height: no ground warning
     cap = capsys.readouterr()
     warn = [e for e in cap.err.splitlines() if e.startswith("semanticflow: warning:")]
     assert len(warn) == 1 and "0.5 s (2 Hz), far from 0.1 s" in warn[0]

@@ -51,7 +51,7 @@ def test_ego_only_predictions(sim_scene, tmp_path):
     assert harm["pairs"] == open_scene(sim_scene).num_pairs and harm["points"] > 0
     assert harm["above"]["0.05"]["points"] == 0 and harm["median_m"] < 1e-5
     assert harm["static"] is None  # no label sidecar beside the scene
-    assert res.stdout.index("| BS | FS |") < res.stdout.index("harm without flow labels")
+    assert res.stdout.index("| BS | FS |") < res.stdout.index("harm (3 pairs; it needs no flow")
 
 
 def test_eval_scores_the_instances_when_the_file_has_them(sim_scene, tmp_path):
