@@ -9,7 +9,6 @@ range is written in exactly one place.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 import math
@@ -133,9 +132,14 @@ class Config:
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
-@functools.cache
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
 def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    """``cls``'s resolved field types, computed once per class."""
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
 
 
 def _check_type(name: str, value: Any, hint: Any) -> None:
@@ -210,6 +214,7 @@ class FieldSpec:
             return "checkbox"
         if self.kind == "choice":
             return "select"
+        assert self.lo is not None and self.hi is not None and self.step is not None  # a number
         steps = (self.hi - self.lo) / self.step
         return "slider" if steps <= MAX_SLIDER_STEPS else "number"
 
@@ -253,5 +258,9 @@ def field_choices(cls: type[Config], name: str) -> tuple[str, ...]:
 def field_help(cls: type[Config], name: str) -> str:
     """A field's doc and default, for a command-line flag that sets it (``--help``)."""
     f = _field(cls, name)
-    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if f.default is not dataclasses.MISSING:
+        default = f.default
+    else:  # a nested config or a tuple: its factory makes the default
+        assert f.default_factory is not dataclasses.MISSING, name
+        default = f.default_factory()
     return f"{f.metadata.get('doc', name)} (default {default})"

@@ -35,7 +35,7 @@ from ..eval.evaluate import SegScores
 from ..eval.flow import REGION_PRESETS, BucketTable, FlowScores, bucket_table, eval_mask
 from ..eval.objects import dynamic_objects
 from ..eval.scoring import score_pair
-from ..eval.segmentation import binary_counts
+from ..eval.segmentation import BinaryCounts, binary_counts
 from .methods import FLOW_METHODS, SEG_METHODS
 
 MODEL_METHODS = (
@@ -51,7 +51,7 @@ MODEL_METHODS = (
 class MethodScores:
     name: str
     flow: FlowScores | None = None
-    dynamic: object = None
+    dynamic: BinaryCounts | None = None
     seg: SegScores | None = None
     seconds: list[float] = field(default_factory=list)
     buckets: BucketTable | None = None  # the AV2 2024 bucketed EPE's sums, flow methods
@@ -61,7 +61,7 @@ class MethodScores:
             "method": self.name,
             "ms_per_frame": 1e3 * float(np.mean(self.seconds)) if self.seconds else float("nan"),
         }
-        if self.flow is not None:
+        if self.flow is not None and self.dynamic is not None:  # a flow method
             s = self.flow.summary()
             out.update(
                 {k: s[k] for k in ("bs", "fs", "fd", "three_way")}, dynamic_iou=self.dynamic.iou
@@ -94,7 +94,7 @@ def run_bench(
     for m in methods:
         results[m] = MethodScores(m)
         if m in FLOW_METHODS:
-            results[m].flow, results[m].dynamic = FlowScores(), binary_counts([], [])
+            results[m].flow, results[m].dynamic = FlowScores(), BinaryCounts()
         if m in SEG_METHODS:
             results[m].seg = SegScores()
     scored = 0
@@ -131,7 +131,7 @@ def run_bench(
                         device,
                     )
                     r.seconds.append(per if m == "coarse" else time.perf_counter() - t)
-                    if flow is not None and r.flow is not None:
+                    if flow is not None and r.flow is not None and r.dynamic is not None:
                         r.flow.add(score_pair(pair, flow, region))
                         thr = region.dynamic_speed_mps * pair.dt_s
                         ego = pair.ego_flow()
@@ -169,9 +169,11 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
     if m == "nsfp":
         ng0 = ~ground0
         flow = pair.ego_flow()
+        assert pair.ego_motion is not None  # bench scores pairs with an ego motion only
         flow[ng0] = nsfp_flow(f0.points[ng0], f1.points[~ground1], pair.ego_motion, nsfp)
         return flow, None, None
     if m == "icpflow":
+        assert pair.ego_motion is not None
         return icp_flow(f0.points, f1.points, pair.ego_motion, ground0, ground1), None, None
     if m == "coarse":
         return None, coarse.cluster, None

@@ -77,8 +77,8 @@ def ratio_values(points0: np.ndarray, ego_motion: np.ndarray, points1: np.ndarra
     return dist / np.maximum(np.linalg.norm(points0, axis=1), 1e-3)
 
 
-def combine(dufo: np.ndarray | None, ratio: np.ndarray | None, how: str) -> np.ndarray:
-    """Combine the two tests; a missing one (no t+1) leaves the other alone."""
+def combine(dufo: np.ndarray, ratio: np.ndarray | None, how: str) -> np.ndarray:
+    """Combine the two tests; a missing ratio (no t+1) leaves DUFOMap's alone."""
     if ratio is None or how == "dufomap":
         return dufo
     if how == "ratio":

@@ -66,7 +66,7 @@ def _planar(cloud: o3d.geometry.PointCloud, share: float) -> o3d.geometry.PointC
     if share <= 0:
         return cloud
     ev = np.linalg.eigvalsh(np.asarray(cloud.covariances))  # ascending
-    return cloud.select_by_index(np.flatnonzero(ev[:, 1] >= share * ev[:, 2]))
+    return cloud.select_by_index(np.flatnonzero(ev[:, 1] >= share * ev[:, 2]).tolist())
 
 
 def _cloud(points: np.ndarray, voxel: float) -> o3d.geometry.PointCloud:

@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -104,7 +105,7 @@ def write_labels(
         for lab in labels:
             valid = scene.point_valid(count)  # rows of the file's points, not the kept ones
             checked.append(frame_sanity(count, scene.frame(count, only=()).points, lab, sanity))
-            data = {
+            data: dict[str, Any] = {  # arrays and NumPy scalars (with_validity takes both)
                 "dufo": expand(lab.dufo.astype(np.uint8), valid, 0),
                 "cluster": expand(lab.cluster.astype(np.int32), valid, 0),
                 "cluster_raw": expand(lab.cluster_raw.astype(np.int32), valid, 0),
@@ -184,10 +185,11 @@ class LabelsFile:
             }
             if valid is not None:  # the rows of the points the scene frame kept
                 per_point = {k: v[valid] for k, v in per_point.items()}
+            fields: dict[str, Any] = per_point
             em = opt("ego_motion", None)
             return FrameLabels(
                 timestamp_ns=self.timestamps[i],
-                **per_point,
+                **fields,
                 ego_motion=None if em is None else checks.matrix4(where, "ego_motion", em),
                 ego_source=checks.text(opt("ego_source", b"")),
                 icp_fitness=checks.scalar(where, "icp_fitness", opt("icp_fitness", np.nan)),

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..data.frame import Frame
 from ..data.scene import Scene
+from ..data.scene_range import SceneRange
 from ..geometry import inv_se3, transform_points
 from ..trace import Trace
 from .cluster import cluster_points, consensus
@@ -84,7 +85,7 @@ class _Clock:
 
 
 def label_scene(
-    scene: Scene,
+    scene: Scene | SceneRange,
     cfg: CoarseConfig,
     trace: Trace | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -99,7 +100,7 @@ def label_scene(
     has_poses = all(scene.has_key(i, "pose") for i in range(n))
     init: list[np.ndarray] = []
     poses: list[np.ndarray] = []
-    pass1 = defaultdict(float)
+    pass1: defaultdict[str, float] = defaultdict(float)
     # Each frame's ground mask, found here once for both passes (packed: N/8 bytes a
     # frame, 2 MB for an AV2 log of 157 sweeps). A traced run finds it again in pass 2,
     # so that the trace gets its records.
@@ -114,6 +115,7 @@ def label_scene(
         if prev is not None:
             pf, pg = prev
             if has_poses:
+                assert f.pose is not None and pf.pose is not None
                 init.append(inv_se3(f.pose) @ pf.pose)
             else:
                 est = icp_ego_motion(
@@ -123,7 +125,7 @@ def label_scene(
             c.lap("icp")
         poses.append(
             f.pose
-            if has_poses
+            if has_poses and f.pose is not None
             else chain_pose(poses[-1] if poses else None, init[-1] if init else None)
         )
         dufo.integrate(f.points[~g], poses[-1], f.sensor_pose)
@@ -193,7 +195,7 @@ def label_scene(
 
 
 def _far_ratio(
-    scene: Scene, i: int, points: np.ndarray, poses: list[np.ndarray], span: int
+    scene: Scene | SceneRange, i: int, points: np.ndarray, poses: list[np.ndarray], span: int
 ) -> np.ndarray | None:
     """The ratio values of frame ``i``'s ``points`` against frames i + k and i − k, the
     smaller of the two, with k = ``span`` or as many frames as the scene has on the

@@ -24,7 +24,14 @@ from ..data.frame import FramePair
 from ..data.scene import Scene
 from ..eval.ego import ego_motion_error
 from ..eval.objects import dynamic_objects
-from ..eval.segmentation import EMPTY, BinaryCounts, binary_counts, match_instances, rand_index
+from ..eval.segmentation import (
+    EMPTY,
+    BinaryCounts,
+    InstanceMatch,
+    binary_counts,
+    match_instances,
+    rand_index,
+)
 from .labels_file import LabelsFile
 from .pipeline import FrameLabels
 
@@ -33,8 +40,8 @@ from .pipeline import FrameLabels
 class QualityReport:
     frames: int = 0
     psi: BinaryCounts = field(default_factory=BinaryCounts)
-    clusters: object = EMPTY
-    clusters_raw: object = EMPTY
+    clusters: InstanceMatch = EMPTY
+    clusters_raw: InstanceMatch = EMPTY
     rand_index: list[float] = field(default_factory=list)
     trans_err_m: list[float] = field(default_factory=list)
     rot_err_deg: list[float] = field(default_factory=list)
@@ -84,7 +91,7 @@ class QualityReport:
         }
 
     def to_json(self) -> dict:
-        out = {
+        out: dict[str, object] = {
             k: (None if isinstance(v, float) and math.isnan(v) else v)
             for k, v in self.summary().items()
         }

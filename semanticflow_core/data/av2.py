@@ -185,6 +185,7 @@ def convert_av2(
             ego_motion = None
             if i + 1 < len(log.timestamps):
                 nxt = log.read_sweep(log.timestamps[i + 1])
+                assert nxt.pose is not None and cur.pose is not None  # AV2 sweeps have poses
                 ego_motion = inv_se3(nxt.pose) @ cur.pose
                 if ts in log.cuboids and nxt.timestamp_ns in log.cuboids:
                     labels = cuboid_flow_labels(

@@ -21,18 +21,20 @@ class PairDataset(torch.utils.data.Dataset):
 
     def __init__(self, root: str | Path | list[str | Path], cfg: PairDatasetConfig | None = None):
         self.cfg = cfg or PairDatasetConfig()
+        source: str | Path
         if isinstance(root, str | Path):
-            root = Path(root)
-            paths = scene_files(root)
+            source = Path(root)
+            paths = scene_files(source)
         else:
             paths = [Path(p) for p in root]
+            source = f"{len(paths)} scenes"
         self.scenes = [Scene(p) for p in paths]
         self.index: list[tuple[int, int]] = [
             (s, i) for s, scene in enumerate(self.scenes) for i in range(scene.num_pairs)
         ]
         if not self.index:
             raise InputError(
-                paths[0] if len(paths) == 1 else root,
+                paths[0] if len(paths) == 1 else source,
                 "no frame pairs: every scene has a single frame",
             )
 

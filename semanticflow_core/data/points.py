@@ -210,11 +210,11 @@ def read_pose_folder(folder: Path, sweeps: list[Path], fmt: str = "auto") -> Pos
             raise InputError(p, f"{len(pf)} poses in one file of a pose folder (one per file)")
     if len({pf.format for pf in read}) > 1:
         raise InputError(folder, "the pose files mix layouts: keep one")
-    stamps = [pf.timestamps_ns for pf in read]
+    stamps = [pf.timestamps_ns for pf in read if pf.timestamps_ns is not None]
     return PoseFile(
         np.stack([pf.poses[0] for pf in read]),
         read[0].format,
-        None if stamps[0] is None else np.concatenate(stamps),
+        np.concatenate(stamps) if len(stamps) == len(read) else None,  # TUM lines: their times
     )
 
 
@@ -239,7 +239,7 @@ def _read_open3d(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
     kind = path.suffix.lower()[1:].upper()
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False)
+        pc = o3d.t.io.read_point_cloud(path, remove_nan_points=False)
     if "positions" not in pc.point or len(pc.point.positions) == 0:
         raise InputError(
             path,

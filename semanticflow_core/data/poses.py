@@ -123,16 +123,16 @@ def read_pose_file(path: str | Path, fmt: str = "auto") -> PoseFile:
             raise InputError(
                 path, f"line {no} has {len(f)} numbers, a {fmt} pose file has {want} per line"
             )
-    vals = np.asarray([_floats(path, no, f) for no, f in rows], dtype=np.float64)
+    table = np.asarray([_floats(path, no, f) for no, f in rows], dtype=np.float64)
     lines = [no for no, _ in rows]
     stamps = None
-    T = np.tile(np.eye(4), (len(vals), 1, 1))
+    T = np.tile(np.eye(4), (len(table), 1, 1))
     if fmt == "kitti":
-        T[:, :3, :] = vals.reshape(-1, 3, 4)
+        T[:, :3, :] = table.reshape(-1, 3, 4)
     elif fmt == "4x4":
-        T = vals.reshape(-1, 4, 4).copy()
+        T = table.reshape(-1, 4, 4).copy()
     else:
-        q = vals[:, [7, 4, 5, 6]]  # qw qx qy qz
+        q = table[:, [7, 4, 5, 6]]  # qw qx qy qz
         norm = np.linalg.norm(q, axis=1)
         if (norm < 1e-6).any():
             k = int(np.argmax(norm < 1e-6))
@@ -143,7 +143,7 @@ def read_pose_file(path: str | Path, fmt: str = "auto") -> PoseFile:
                 path, f"line {lines[k]}: the quaternion's norm is {norm[k]:.3g}, not 1"
             )
         T[:, :3, :3] = quat_to_mat(q)
-        T[:, :3, 3] = vals[:, 1:4]
+        T[:, :3, 3] = table[:, 1:4]
         stamps = _stamps(path, [(no, f[0]) for no, f in rows], "s")
     _check_rigid(path, T, lines)
     return PoseFile(T, fmt, stamps)

@@ -19,7 +19,7 @@ import contextlib
 import hashlib
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -211,8 +211,9 @@ class Scene:
         i %= len(self)
         if i not in self._valid:
             self._keep(i, where, frame.points)
-        if self._valid[i] is not None:
-            frame = frame.select(self._valid[i])
+        keep = self._valid[i]
+        if keep is not None:
+            frame = frame.select(keep)
         return frame.validate(where)
 
     def frame_digest(self, i: int) -> str:
@@ -352,7 +353,7 @@ def scene_files(root: str | Path, skip_broken: bool = False) -> list[Path]:
     return found.scenes
 
 
-def pooled_scene_files(roots: list[str | Path], skip_broken: bool = False) -> list[Path]:
+def pooled_scene_files(roots: Sequence[str | Path], skip_broken: bool = False) -> list[Path]:
     """The scenes of several roots (files or folders, :func:`scene_files`), in order; a
     scene named twice is refused, since training would count its pairs twice."""
     out: list[Path] = []

@@ -88,7 +88,9 @@ def parse_frames(text: str | None, n: int, source: str | Path = "--frames") -> r
     if len(parts) > 2 or not ends or (len(ends) == 1 and ends[0] is None):
         raise InputError(source, f"'{text}' is not a frame range (A:B)")
     if len(ends) == 1:
-        i = ends[0] + n if ends[0] < 0 else ends[0]
+        (only,) = ends
+        assert only is not None  # refused above
+        i = only + n if only < 0 else only
         if not 0 <= i < n:
             raise InputError(source, f"frame {text} is not in a {n}-frame scene")
         return range(i, i + 1)

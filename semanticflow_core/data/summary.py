@@ -69,7 +69,7 @@ def summarize(scene: Scene, read_frames: bool = True) -> SceneSummary:
 
 def _gt_stats(scene: Scene) -> GTStats | None:
     """Read each frame once (validating it); statistics over the pairs with ground truth."""
-    tot = Counter()
+    tot: Counter = Counter()
     cats: Counter = Counter()
     ids, dyn_ids = set(), set()
     max_speed = 0.0

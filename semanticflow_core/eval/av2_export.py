@@ -68,7 +68,7 @@ def export_av2(
                 if str(f0.timestamp_ns) not in f:
                     continue
                 flow, _, _ = read_prediction(f, f0.timestamp_ns, f0.num_points, Path(pred_path), i)
-                if masks is not None:
+                if masks is not None and masks_zip is not None:
                     mask = _official_mask(
                         masks, log_id, f0.timestamp_ns, f0.num_points, Path(masks_zip)
                     )

@@ -58,6 +58,7 @@ from .objects import dynamic_objects
 from .segmentation import (
     EMPTY,
     BinaryCounts,
+    InstanceMatch,
     average_precision,
     binary_counts,
     match_instances,
@@ -71,7 +72,7 @@ class SegScores:
     """Segmentation metrics accumulated over frames (see the module docstring)."""
 
     min_gt_points: int = 50
-    match: object = EMPTY
+    match: InstanceMatch = EMPTY
     ap_frames: list = field(default_factory=list)
     miou: list[float] = field(default_factory=list)
     ri: list[float] = field(default_factory=list)
@@ -185,7 +186,7 @@ def _clean(x):
 
 
 def read_prediction(
-    f: h5py.File, ts: int, n: int, path: Path, index: int | None = None
+    f: h5py.File, ts: int, n: int, path: str | Path | None, index: int | None = None
 ) -> tuple[np.ndarray, ...]:
     """Flow, segment ids and scores of the scene frame ``index`` (timestamp ``ts``, ``n``
     points) from an open predictions file."""
@@ -327,11 +328,10 @@ def evaluate(
                     )
                     if f1.ground_mask is not None:
                         ground1 = f1.ground_mask
-                    m = pair_motion(
+                    rep.motion.append(pair_motion(
                         f0.points, f1.points, flow, ego, ground, ground1, cluster, psi1, label,
                         motion,
-                    )  # fmt: skip
-                    rep.motion.append(m)
+                    ))  # fmt: skip
             if f0.flow is None:
                 continue
             m = eval_mask(f0.points, f0.ground_mask, f0.valid_flow_mask(), region)

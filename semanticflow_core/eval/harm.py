@@ -392,10 +392,10 @@ def pool_harm(
     d = np.concatenate([r.deviation_m for r in results]) if results else np.zeros(0, np.float32)
     with_psi = [r for r in results if r.static is not None]
     static = rb = hb = inst = None
-    if with_psi:
-        static = _sum_bands([(r.static,) for r in with_psi])[0]
-        rb = _sum_bands([r.range_bands for r in with_psi])
-        hb = _sum_bands([r.height_bands for r in with_psi])
+    if with_psi:  # ψ given: the static share and both band tables are there
+        static = _sum_bands([(r.static,) for r in with_psi if r.static is not None])[0]
+        rb = _sum_bands([r.range_bands for r in with_psi if r.range_bands is not None])
+        hb = _sum_bands([r.height_bands for r in with_psi if r.height_bands is not None])
     if any(r.instances is not None for r in results):
         inst = tuple(
             sorted(

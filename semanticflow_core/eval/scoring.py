@@ -16,6 +16,8 @@ def score_pair(
 ) -> dict[str, float]:
     """3-way EPE of ``pred_flow`` on one pair with ground truth (region of ``cfg``)."""
     f = pair.frame0
+    if f.flow is None:
+        raise ValueError("score_pair: the pair has no ground-truth flow")
     mask = eval_mask(f.points, f.ground_mask, f.valid_flow_mask(), cfg)
     category = f.category if f.category is not None else np.zeros(f.num_points, np.uint8)
     return three_way_epe(pred_flow, f.flow, pair.ego_flow(), category, mask, pair.dt_s, cfg)

@@ -27,5 +27,6 @@ def ab_delta(a: FrameState, b: FrameState) -> tuple[np.ndarray, str]:
     otherwise ‖F_B − F_A‖ (no sign: nothing says which is right)."""
     if a.epe is not None and b.epe is not None:
         return (b.epe - a.epe).astype(np.float32), EPE_DELTA
+    assert a.prediction is not None and b.prediction is not None  # an A/B pair of models
     diff = np.linalg.norm(b.prediction.flow - a.prediction.flow, axis=1)
     return diff.astype(np.float32), FLOW_DIFF

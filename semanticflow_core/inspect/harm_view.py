@@ -110,7 +110,7 @@ def harm_metrics(h: HarmScores, cfg: HarmConfig) -> dict[str, float]:
     if h.static is not None:
         out[f"{HARM}/share/static_moved_{cfg.harm_threshold_m:g}"] = h.static.share
         for kind, bands in (("range", h.range_bands), ("height", h.height_bands)):
-            for b in bands:
+            for b in bands or ():  # both come with the static share (ψ given)
                 out[f"{HARM}/band/{band_key(kind, b.lo_m, b.hi_m)}"] = b.share
     if h.instances is not None:
         out[f"{HARM}/static_instances"] = float(len(h.instances))

@@ -43,6 +43,8 @@ def file_prediction(f: h5py.File, pair: FramePair, path: Path, index: int) -> Pr
     if valid is not None:
         label, score = label[valid], score[valid]
     ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else pair.ego_motion
+    if ego is None:
+        raise InputError(path, f"frame {index}: no ego_motion, and the scene has no poses")
     return Prediction(
         flow=flow.astype(np.float32),
         label=label,

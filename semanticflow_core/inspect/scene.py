@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..coarse.config import CoarseConfig
 from ..coarse.labels_file import LabelsFile
+from ..coarse.pipeline import FrameLabels
 from ..coarse.window import label_frames
 from ..data.frame import FramePair
 from ..data.scene import Scene
@@ -56,6 +57,7 @@ def inspect_scene(
         raise InputError(scene.path, "the frame range has no frame with a successor (a pair)")
     start, stop = wanted[0], wanted[-1] + 2  # t+1 of the last wanted frame is labelled too
     shared = Trace()
+    stream: Iterator[tuple[int, FrameLabels]]
     if labels is not None:
         stream = ((i, labels.frame(i, scene.num_points(i))) for i in range(start, stop))
     else:

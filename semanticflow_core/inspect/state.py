@@ -226,6 +226,7 @@ def _losses(
         t(lab0.cluster[seen0], torch.long),
     )
     gen = torch.Generator().manual_seed(model.seed)
+    assert pred.output is not None  # losses only for a prediction the model just made
     with torch.no_grad():
         terms = loss_terms(x, pred.output.flow, pred.output.logits, model.loss, gen)
     trace_terms(trace, terms, ts)
@@ -274,6 +275,7 @@ def _model_metrics(
     min_gt_points: int,
 ) -> dict:
     f = pair.frame0
+    assert f.flow is not None  # called on pairs with ground truth
     mask = eval_mask(f.points, f.ground_mask, f.valid_flow_mask(), region)
     category = f.category if f.category is not None else np.zeros(f.num_points, np.uint8)
     ego = pair.ego_flow()

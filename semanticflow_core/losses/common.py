@@ -52,6 +52,7 @@ def reduce(term: LossTerm) -> Tensor:
     else:
         out = masked_mean(term.per_point, term.counted)
     if term.per_point1 is not None:
+        assert term.counted1 is not None  # a second frame's values come with its mask
         out = out + masked_mean(term.per_point1, term.counted1)
     return out
 

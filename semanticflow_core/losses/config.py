@@ -4,6 +4,7 @@ of the paper's Table 3. Free of torch, so the command line lists the presets qui
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from ..config import Config, param
 
@@ -79,7 +80,7 @@ class LossConfig(Config):
         return tuple(t for t in TERMS if getattr(self, t) > 0)
 
 
-_SEFLOW = {"bf": 0.0, "rigid": 0.0, "smc": 0.0, "dom": 0.0}
+_SEFLOW: dict[str, Any] = {"bf": 0.0, "rigid": 0.0, "smc": 0.0, "dom": 0.0}
 PRESETS: dict[str, LossConfig] = {
     "seflow": LossConfig(**_SEFLOW),
     "seflow+bf": LossConfig(**{**_SEFLOW, "bf": 1.0}),

@@ -59,8 +59,8 @@ def rigid_cluster_targets(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-point target flow (N, 3) float32 and which points have one (N,) bool."""
     t = torch.from_numpy
-    seflow, has = cluster_targets(t(pc0), t(ego_flow), t(pc1), t(cluster0), t(dyn1))
-    target, has = seflow.numpy().astype(np.float64), has.numpy()
+    seflow, has_t = cluster_targets(t(pc0), t(ego_flow), t(pc1), t(cluster0), t(dyn1))
+    target, has = seflow.numpy().astype(np.float64), has_t.numpy()
     comp = (pc0 + ego_flow).astype(np.float64)  # the points of t in t+1's coordinates
     dst_all = pc1.astype(np.float64)
     for c in np.unique(cluster0[cluster0 > 0]):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -108,9 +109,12 @@ def cluster_flow_targets(x: LossInputs, cfg: LossConfig) -> tuple[Tensor, Tensor
     ``cfg.cluster_target`` asks (what the training dataset caches per pair)."""
     if cfg.cluster_target == "seflow":
         return cluster_targets(x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
-    arrays = (a.detach().cpu().numpy() for a in (x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1))
+    pc0, ego, pc1, cluster0, dyn1 = (
+        a.detach().cpu().numpy() for a in (x.pc0, x.ego_flow, x.pc1, x.cluster0, x.dyn1)
+    )
     polish = cfg.cluster_target == "rigid_plane"
-    target, has = rigid_cluster_targets(*arrays, RigidTargetConfig(polish=polish))
+    rigid = RigidTargetConfig(polish=polish)
+    target, has = rigid_cluster_targets(pc0, ego, pc1, cluster0, dyn1, rigid)
     return torch.from_numpy(target).to(x.pc0.device), torch.from_numpy(has).to(x.pc0.device)
 
 
@@ -154,5 +158,5 @@ def total(terms: dict[str, LossTerm], cfg: LossConfig) -> Tensor:
     return torch.stack(values).sum() if values else torch.zeros(())
 
 
-def with_weights(cfg: LossConfig, **weights: float) -> LossConfig:
+def with_weights(cfg: LossConfig, **weights: Any) -> LossConfig:
     return dataclasses.replace(cfg, **weights)

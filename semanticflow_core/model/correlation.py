@@ -22,6 +22,8 @@ from .encoder import conv_block
 
 
 class LocalCorrelation(nn.Module):
+    offsets: Tensor  # a buffer (register_buffer below), not a submodule
+
     def __init__(
         self, in_ch: int, channels: int, radius: int, stride: int, pool_first: bool = False
     ):

@@ -56,6 +56,7 @@ class BEVEncoder(nn.Module):
         skips = [self.stem(x)]
         for i, down in enumerate(self.down):
             if i == 0 and extra is not None:
+                assert isinstance(down, nn.Sequential)  # (pool, block): the extra joins after
                 y = down[0](skips[-1])
                 skips.append(down[1](torch.cat([y, extra], dim=1)))
             else:

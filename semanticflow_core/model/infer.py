@@ -55,7 +55,7 @@ class Prediction:
     score: np.ndarray  # (N,) softmax probability of the predicted label (1 for unseen)
     seen: np.ndarray
     ego_motion: np.ndarray
-    output: ModelOutput
+    output: ModelOutput | None  # None for a prediction read from a file (no network output)
     instance: np.ndarray  # (N,) int32, 0 = no moving instance
     instance_score: np.ndarray  # (N,) float32
     seen1: np.ndarray | None = None  # (M,) bool, the points of t+1 the network saw
@@ -157,7 +157,8 @@ def gated_flow(pair: FramePair, p: Prediction, cfg: GateConfig, flow=None) -> np
     ego = transform_points(p.ego_motion, pc0) - pc0
     flow = p.flow if flow is None else flow
     pc1 = pair.frame1.points if p.seen1 is None else pair.frame1.points[p.seen1]
-    keep = gate_keep(p.fg_prob, p.instance, cfg, (pc0, flow, ego, pc1))
+    fg = p.fg_prob if p.fg_prob is not None else np.zeros(len(pc0), np.float32)  # read files
+    keep = gate_keep(fg, p.instance, cfg, (pc0, flow, ego, pc1))
     if cfg.mode == "verified" and p.cut is not None:
         keep &= ~p.cut  # t+1 shows these standing still beside a mover (.split)
     return gated(flow, ego, keep)
@@ -171,7 +172,7 @@ def has_ego_motion(scene: Scene) -> bool:
 
 def coarse_ego_motions(
     scene: Scene, cfg: CoarseConfig, progress: Callable[[int, int], None] | None = None
-) -> list[np.ndarray]:
+) -> list[np.ndarray | None]:
     """The coarse stage's F_ego of every pair: from the scene's label sidecar when it is
     up to date with ``cfg``, else from running the coarse stage over the scene."""
     sidecar = default_labels_path(scene.path)

@@ -57,8 +57,11 @@ class ModelBatch:
         return int(self.ego_motion.shape[0])
 
     def to(self, device: torch.device | str) -> ModelBatch:
-        tensors = (self.pc0, self.batch0, self.pc1, self.batch1, self.ego_motion, self.ground_z)
-        return ModelBatch(*(None if t is None else t.to(device) for t in tensors))
+        gz = None if self.ground_z is None else self.ground_z.to(device)
+        return ModelBatch(
+            self.pc0.to(device), self.batch0.to(device), self.pc1.to(device),
+            self.batch1.to(device), self.ego_motion.to(device), gz,
+        )  # fmt: skip
 
     def ego_flow(self) -> Tensor:
         """(N, 3) flow of the points of t under each pair's F_ego."""

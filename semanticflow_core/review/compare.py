@@ -36,6 +36,7 @@ def compare_frame(
     scored mask and the ground-truth instances (``x.has_gt``)."""
     if not x.has_gt or gt_flow is None:
         return _differs(x, flow_a, flow_b, cfg)
+    assert x.gt_instance is not None  # (x.has_gt)
     ea = np.linalg.norm(flow_a - gt_flow, axis=1)
     eb = np.linalg.norm(flow_b - gt_flow, axis=1)
     sign = -1.0 if improved else 1.0

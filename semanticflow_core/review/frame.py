@@ -112,6 +112,7 @@ def review_inputs(
             )
             if em is None:
                 raise InputError("review", f"frame {index}: no ego motion to compare flow with")
+        assert em is not None  # a pair with ground truth has its ego motion
         speed = np.linalg.norm(pred_flow - (transform_points(em, f.points) - f.points), axis=1)
         kw["pred_speed"] = speed / dt
         kw["pred_dynamic"] = kw["pred_speed"] >= DYNAMIC_SPEED_MPS
@@ -136,6 +137,7 @@ def describe_instance(x: ReviewFrame, inst: int, idx: np.ndarray) -> str:
     """A ground-truth instance in words, as a developer names it: "parked regular vehicle
     70", "standing pedestrian 12", "static bollard 3", "moving bicyclist 5" (by its
     points among ``idx``: their main category, and whether most of them move)."""
+    assert x.gt_instance is not None and x.gt_dynamic is not None  # (x.has_gt)
     own = idx[x.gt_instance[idx] == inst]
     c = dominant(x.gt_category[own]) if x.gt_category is not None else 0
     moving = bool(x.gt_dynamic[own].mean() > 0.5) if len(own) else False

@@ -40,6 +40,7 @@ def review_frame(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
     if x.has_gt:
         sources = [("labels", x.psi, x.cluster)]
         if x.has_pred:
+            assert x.pred_dynamic is not None and x.pred_label is not None
             sources.append(("pred", x.pred_dynamic, x.pred_label))
         for source, flag, ids in sources:
             out += _missed(x, flag, source, cfg)
@@ -58,6 +59,9 @@ def review_frame(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
 
 
 def _missed(x: ReviewFrame, flag, source: str, cfg: ReviewConfig) -> list[ReviewEntry]:
+    assert (
+        x.gt_objects is not None and x.gt_speed is not None
+    )  # called only where the frame has them
     out = []
     for oid, idx in groups(x.gt_objects, x.scored):
         if len(idx) < cfg.min_gt_points:
@@ -77,6 +81,9 @@ def _missed(x: ReviewFrame, flag, source: str, cfg: ReviewConfig) -> list[Review
 
 
 def _false_dynamic(x: ReviewFrame, flag, ids, source: str, cfg) -> list[ReviewEntry]:
+    assert (
+        x.gt_dynamic is not None and x.gt_instance is not None
+    )  # called only where the frame has them
     out = []
     mask = x.scored & flag
     for _, idx in groups(connected_segments(x.points, mask, cfg.link_m), mask):
@@ -97,6 +104,7 @@ def _false_dynamic(x: ReviewFrame, flag, ids, source: str, cfg) -> list[ReviewEn
 
 
 def _split_merged(x: ReviewFrame, ids, source: str, cfg: ReviewConfig) -> list[ReviewEntry]:
+    assert x.gt_objects is not None  # called only where the frame has them
     out = []
     ov = overlap(x.gt_objects, ids, x.scored)
     for oid, pieces, best in split_pieces(ov, cfg.split_min_share, cfg.min_gt_points):
@@ -131,6 +139,8 @@ def _split_merged(x: ReviewFrame, ids, source: str, cfg: ReviewConfig) -> list[R
 
 
 def _flow_outliers(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
+    assert x.gt_objects is not None and x.gt_speed is not None and x.gt_instance is not None
+    assert x.epe is not None  # called only where the frame has them
     out, thr = [], cfg.epe_threshold_m
     counted = np.zeros(len(x.points), bool)
     for oid, idx in groups(x.gt_objects, x.scored):
@@ -172,6 +182,7 @@ def _flow_outliers(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
 
 
 def _disagree_dynamic(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
+    assert x.pred_label is not None  # called only where the frame has them
     out = []
     for cid, idx in groups(x.cluster, x.scored):
         off = idx[x.pred_label[idx] == 0]
@@ -199,6 +210,7 @@ def _disagree_dynamic(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
 
 
 def _disagree_instance(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
+    assert x.pred_label is not None  # called only where the frame has them
     out = []
     ov = overlap(x.cluster, x.pred_label, x.scored)
     for cid, pieces, best in split_pieces(ov, cfg.split_min_share, cfg.min_gt_points):
@@ -231,6 +243,8 @@ def _disagree_instance(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
 
 
 def _disagree_flow(x: ReviewFrame, cfg: ReviewConfig) -> list[ReviewEntry]:
+    assert x.pred_dynamic is not None and x.pred_speed is not None
+    assert x.pred_label is not None  # called only where the frame has them
     out = []
     mask = x.scored & x.psi
     for _, idx in groups(connected_segments(x.points, mask, cfg.link_m), mask):

@@ -115,6 +115,7 @@ def reviewed_frames(
         if pred is not None:
             pred.close()
         raise
+    stream: Iterator[tuple[int, FrameLabels]]
     if labels is not None:
         stream = ((i, labels.frame(i, scene.num_points(i))) for i in wanted)
         source = str(labels.path)
@@ -144,6 +145,7 @@ def reviewed_frames(
                     n_pts = f0.num_points
                     flow_b, _, _ = read_prediction(pred_b, f0.timestamp_ns, n_pts, compare_path, i)
                     gt = f0.flow if x.has_gt else None
+                    assert flow is not None  # B comes with A's predictions
                     entries = compare_frame(x, flow, flow_b, gt, cfg, improved)
                 yield ReviewedFrame(x, pair, lab, flow, ego, entries)
                 if progress and labels is not None:

@@ -119,7 +119,8 @@ def entry_facts(
     speed = x.gt_speed if x.gt_speed is not None else x.pred_speed
     v = float(speed[idx].mean()) if speed is not None and len(idx) else 0.0
     shift = flow[idx].mean(axis=0) if flow is not None and len(idx) else np.zeros(3)
-    moved = tuple(float(a + b) for a, b in zip(e.centroid, shift, strict=True))
+    mx, my, mz = (float(a + b) for a, b in zip(e.centroid, shift, strict=True))
+    moved = (mx, my, mz)
     return EntryFacts(e, gt_key, category, v, moved, str(e.details.get("side", "")))
 
 
@@ -127,6 +128,7 @@ def _gt_key(e: ReviewEntry, x: ReviewFrame, merge_min_points: int) -> str | None
     if e.kind in _BY_OBJECT or (e.kind == "flow_outlier" and "speed_mps" in e.details):
         oid = e.object_id  # a moving ground-truth object
     elif e.kind == "merged":
+        assert x.gt_objects is not None  # merged objects are ground-truth ones
         ids, n = np.unique(x.gt_objects[e.indices], return_counts=True)
         keep = [(k, i) for i, k in zip(ids.tolist(), n.tolist(), strict=True) if i > 0]
         keep = [i for k, i in sorted(keep, reverse=True) if k >= merge_min_points][:2]

@@ -42,8 +42,8 @@ class MeshScene:
         self.scene = o3d.t.geometry.RaycastingScene()
         self.ids = [
             self.scene.add_triangles(
-                o3d.core.Tensor(m.vertices, o3d.core.float32),
-                o3d.core.Tensor(m.triangles, o3d.core.uint32),
+                o3d.core.Tensor.from_numpy(np.ascontiguousarray(m.vertices, np.float32)),
+                o3d.core.Tensor.from_numpy(np.ascontiguousarray(m.triangles, np.uint32)),
             )
             for m in meshes
             if len(m.triangles)
@@ -61,7 +61,7 @@ class MeshScene:
                 np.zeros(n, np.uint32),
                 np.zeros((n, 3), np.float32),
             )
-        ans = self.scene.cast_rays(o3d.core.Tensor(rays))
+        ans = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
         return Hits(
             ans["t_hit"].numpy(),
             ans["geometry_ids"].numpy(),

@@ -114,6 +114,7 @@ def _cast_frame(
     if scenes.foliage is not None:
         wc = cfg.world
         hf = scenes.foliage.cast(origin, d_world)
+        assert scenes.foliage_rng is not None  # foliage comes with its generator
         hs, leaf = _foliage(hs, hf, wc.foliage_gap, wc.foliage_depth_m, scenes.foliage_rng)
     hd = dyn.cast(origin, d_world)
     use_dyn = hd.t < hs.t
@@ -149,7 +150,7 @@ def _cast_frame(
 
     refl = np.where(from_dyn, _REFLECT_ACTOR, np.where(ground, _REFLECT_GROUND, _REFLECT_STATIC))
     cos = np.abs(np.sum(normal[idx] * d_world[idx], axis=1))
-    gain = lc.intensity_gain
+    gain: float | np.ndarray = lc.intensity_gain
     if lc.intensity_noise > 0:  # drawn only when asked for (byte-identical scenes otherwise)
         gain = gain * np.exp(rng.normal(0.0, lc.intensity_noise, len(idx)))
     intensity = np.clip(255.0 * refl * np.clip(cos, 0.05, 1.0) * gain, 0, 255).astype(np.float32)
@@ -179,6 +180,7 @@ def _flow(sf: SimFrame, nxt: SimFrame) -> np.ndarray:
             motion = nxt.actor_poses[k] @ inv_se3(sf.actor_poses[k])
             moved[sel] = moved[sel] @ motion[:3, :3].T + motion[:3, 3]
     ego1 = nxt.frame.pose
+    assert ego1 is not None  # every simulated frame has its pose
     in1 = (moved - ego1[:3, 3]) @ ego1[:3, :3]
     return (in1 - sf.frame.points.astype(np.float64)).astype(np.float32)
 
@@ -234,6 +236,7 @@ def simulate_scene(
             frame, ego_motion = cur.frame, None
             if i + 1 < cfg.frames:
                 nxt = next(frames)
+                assert nxt.frame.pose is not None and frame.pose is not None
                 ego_motion = inv_se3(nxt.frame.pose) @ frame.pose
                 flow = _flow(cur, nxt)
                 frame = dataclasses.replace(

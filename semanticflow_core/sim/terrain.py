@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..geometry import make_se3, rot_zyx
 from .mesh import Mesh, heightfield
@@ -28,7 +29,7 @@ class Terrain:
     x_cross: float
     curb_m: float = 0.15
 
-    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def height(self, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
         x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
         h = self.slope * x + self.cross_slope * y
         h = h + np.sum(

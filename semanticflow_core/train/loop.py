@@ -239,9 +239,9 @@ def train(
             flow, logits = out.flow[offset : offset + n], out.logits[offset : offset + n]
             offset += n
             if cfg.supervised:
-                terms = supervised_terms(logits, flow, s, device, cfg.supervised_balance)
-                losses.append(terms["epe"] + cfg.supervised_mask_weight * terms["mask_ce"])
-                values = {k: v.detach().item() for k, v in terms.items()}
+                sup = supervised_terms(logits, flow, s, device, cfg.supervised_balance)
+                losses.append(sup["epe"] + cfg.supervised_mask_weight * sup["mask_ce"])
+                values = {k: v.detach().item() for k, v in sup.items()}
             else:
                 terms = loss_terms(x, flow, logits, cfg.loss, gen)
                 losses.append(total(terms, cfg.loss))

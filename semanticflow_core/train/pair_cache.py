@@ -18,6 +18,7 @@ import json
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -57,7 +58,7 @@ def save_sample(path: Path, sample) -> None:
         elif value is not None:
             arrays[f.name] = value
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
+        np.savez(fh, **cast(dict[str, Any], arrays))
 
 
 def load_sample(path: Path, cls):

@@ -45,7 +45,7 @@ def candidates(sources: list[Path]) -> list[Path]:
     out: list[Path] = []
     for src in sources:
         if src.is_dir():
-            found = sorted(src.glob("ckpt_*.pt"), key=lambda p: int(_STEP.search(p.name)[1]))
+            found = sorted(src.glob("ckpt_*.pt"), key=_step_of)
             if not found:
                 raise InputError(src, "a folder without periodic checkpoints (ckpt_*.pt)")
             out += found
@@ -90,3 +90,9 @@ def select_checkpoint(
     if best is None:
         raise InputError("select", f"every checkpoint scored NaN on val/{key}")
     return Selection(scored, best, key)
+
+
+def _step_of(path: Path) -> int:
+    """The step in a periodic checkpoint's name (``ckpt_000200.pt`` -> 200; -1 if none)."""
+    m = _STEP.search(path.name)
+    return int(m[1]) if m else -1

@@ -35,10 +35,9 @@ def supervised_epe(err: Tensor, valid: Tensor, dyn: Tensor, fg: Tensor, balance:
     """The EPE term of the module docstring; ``err`` (N,) per-point errors."""
     if balance == "mean":
         return masked_mean(err, valid)
-    if balance == "dynamic":
-        buckets = (~dyn, dyn)
-    else:
-        buckets = (~fg & ~dyn, fg & ~dyn, dyn)
+    buckets: tuple[Tensor, ...] = (
+        (~dyn, dyn) if balance == "dynamic" else (~fg & ~dyn, fg & ~dyn, dyn)
+    )
     parts = [masked_mean(err, valid & b) for b in buckets if bool((valid & b).any())]
     return torch.stack(parts).sum() if parts else err.sum() * 0
 
