@@ -36,6 +36,8 @@ from ..eval.flow import REGION_PRESETS, BucketTable, FlowScores, bucket_table, e
 from ..eval.objects import dynamic_objects
 from ..eval.scoring import score_pair
 from ..eval.segmentation import BinaryCounts, binary_counts
+from ..eval.tracking import tracking_scores
+from ..model.tracks import FrameInstances, Tracker
 from .methods import FLOW_METHODS, SEG_METHODS
 
 MODEL_METHODS = (
@@ -55,6 +57,27 @@ class MethodScores:
     seg: SegScores | None = None
     seconds: list[float] = field(default_factory=list)
     buckets: BucketTable | None = None  # the AV2 2024 bucketed EPE's sums, flow methods
+    # instance methods: (ground-truth moving ids, track ids) per scored pair, tracked by
+    # the flow (methods with a flow) and by centroids (the baseline, every method)
+    tracks: dict[str, tuple[list, list]] = field(default_factory=dict)
+    trackers: dict[str, Tracker] = field(default_factory=dict)
+    scenes_tracked: int = 0  # scenes begun, which keeps each scene's track ids apart
+
+    def track(self, pair: FramePair, flow, instance: np.ndarray, mask, objects) -> None:
+        """Link this pair's instances to the scene's previous ones (module docstring)."""
+        f0 = pair.frame0
+        assert pair.ego_motion is not None
+        fr = FrameInstances(f0.points, pair.ego_flow() if flow is None else flow, instance,
+                            pair.ego_motion, pair.dt_s)  # fmt: skip
+        # ids are a scene's own: offset by the scene so two scenes' tracks never pool
+        offset = self.scenes_tracked << 24
+        for how in ("flow", "centroid") if flow is not None else ("centroid",):
+            if how not in self.trackers:
+                self.trackers[how] = Tracker(by_flow=how == "flow")
+            gt, pred = self.tracks.setdefault(how, ([], []))
+            ids = self.trackers[how].step(fr)[mask].astype(np.int64)
+            gt.append(np.where(objects > 0, objects.astype(np.int64) + offset, 0))
+            pred.append(np.where(ids > 0, ids + offset, 0))
 
     def row(self) -> dict:
         out: dict = {
@@ -70,6 +93,9 @@ class MethodScores:
                 out["bucketed"] = {c: d for c, (_, d) in self.buckets.scores().items()}
         if self.seg is not None:
             out.update(self.seg.summary())
+        for how, (gt, pred) in self.tracks.items():
+            t = tracking_scores(gt, pred)
+            out[f"s_assoc_{how}"], out[f"idsw_100_{how}"] = t.s_assoc, t.switches_per_100
         return out
 
 
@@ -99,6 +125,9 @@ def run_bench(
             results[m].seg = SegScores()
     scored = 0
     for path in scenes:
+        for r in results.values():  # tracks do not run from one scene into the next
+            r.trackers = {}
+            r.scenes_tracked += 1
         with Scene(path) as scene:
             coarse = None
             if "coarse" in methods:
@@ -146,6 +175,8 @@ def run_bench(
                         )
                     if labels is not None and r.seg is not None:
                         r.seg.add(labels[mask], objects, None if score is None else score[mask])
+                        if m != "semanticflow_argmax":  # slots are no instances over time
+                            r.track(pair, flow, labels, mask, objects)
     if not scored:
         raise InputError(
             scenes[0] if len(scenes) == 1 else f"{len(scenes)} scenes",

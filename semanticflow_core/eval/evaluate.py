@@ -65,6 +65,7 @@ from .segmentation import (
     mean_iou,
     rand_index,
 )
+from .tracking import TrackingScores, tracking_scores
 
 
 @dataclass
@@ -121,6 +122,14 @@ class EvalReport:
     harm_cfg: HarmConfig | None = None  # None: harm not asked for
     motion: list[MotionScores] = field(default_factory=list)  # on the harm pairs
     motion_cfg: MotionConfig | None = None  # None: the motion score not asked for
+    # per pair with flow labels and the file's ``track``: the moving objects' ids and the
+    # predicted track ids over the scored points (:mod:`.tracking`)
+    track_gt: list[np.ndarray] = field(default_factory=list)
+    track_pred: list[np.ndarray] = field(default_factory=list)
+
+    def tracking(self) -> TrackingScores | None:
+        """S_assoc, S_cls, LSTQ and id switches of the file's tracks; None without them."""
+        return tracking_scores(self.track_gt, self.track_pred) if self.track_pred else None
 
     def harm_pooled(self) -> HarmScores | None:
         """The harm of every pair pooled (:func:`~.harm.pool_harm`); None when not run."""
@@ -176,6 +185,9 @@ class EvalReport:
             },
             "seg": self.seg.summary(),
         }
+        tracks = self.tracking()
+        if tracks is not None:
+            out["tracking"] = tracks.to_json()
         return _clean(out)
 
 
@@ -227,6 +239,26 @@ def read_prediction(
     if valid is not None:
         flow, label, score = flow[valid], label[valid], score[valid]
     return flow, label, score
+
+
+def read_tracks(
+    f: h5py.File, ts: int, n: int, path: str | Path | None, index: int | None = None
+) -> np.ndarray | None:
+    """(n,) int64 track ids of the scene frame ``index`` (``infer`` writes ``track``), or
+    None when the file has none (files older than the tracks)."""
+    g = f[str(ts)]
+    if "track" not in g:
+        return None
+    where = f"{path} [{frame_name(index, ts)}]"
+    track = checks.as_dtype(where, "track", g["track"], np.int64)
+    valid = valid_rows(where, g, len(track)) if track.ndim == 1 else None
+    if valid is not None:
+        track = track[valid]
+    if track.shape != (n,):
+        raise InputError(
+            path, f"{frame_name(index, ts)}: track has shape {track.shape}, not ({n},)"
+        )
+    return track
 
 
 def open_predictions(path: Path, scene: Scene, wanted: list[int]) -> h5py.File:
@@ -350,6 +382,10 @@ def evaluate(
                     rep.accuracy_sums[k] = rep.accuracy_sums.get(k, 0.0) + v * n
                 rep.points += n
             rep.seg.add(label[m], dynamic_objects(pair)[m], score[m])
+            track = read_tracks(f, f0.timestamp_ns, f0.num_points, pred_path, i)
+            if track is not None:  # older files have none
+                rep.track_gt.append(dynamic_objects(pair)[m])
+                rep.track_pred.append(track[m])
     if rep.flow.frames == 0 and not rep.harm:
         if harm is None:
             raise InputError(scene.path, "no pair with ground truth to evaluate")

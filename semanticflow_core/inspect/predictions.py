@@ -12,7 +12,7 @@ from ..data import checks
 from ..data.frame import FramePair
 from ..data.validity import valid_rows
 from ..errors import InputError
-from ..eval.evaluate import read_prediction
+from ..eval.evaluate import read_prediction, read_tracks
 from ..model.infer import Prediction
 
 
@@ -45,7 +45,9 @@ def file_prediction(f: h5py.File, pair: FramePair, path: Path, index: int) -> Pr
     ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else pair.ego_motion
     if ego is None:
         raise InputError(path, f"frame {index}: no ego_motion, and the scene has no poses")
+    track = read_tracks(f, pair.frame0.timestamp_ns, n, path, index)
     return Prediction(
+        track=None if track is None else track.astype(np.int32),
         flow=flow.astype(np.float32),
         label=label,
         score=score,

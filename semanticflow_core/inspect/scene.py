@@ -7,6 +7,7 @@ is built, and the consumer (a logger) drops the state when it has used it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from ..data.scene import Scene
 from ..errors import InputError
 from ..eval.flow import REGION_PRESETS, EvalRegionConfig
 from ..model.infer import Prediction
+from ..model.tracks import FrameInstances, Tracker
 from ..trace import Trace
 from .state import FrameState, ModelSetup, frame_state
 
@@ -64,6 +66,7 @@ def inspect_scene(
         stream = label_frames(scene, start, stop, coarse, context, shared)
     prev = None
     done = 0
+    tracker, last = Tracker(), None  # tracks for a model run on the fly (files have theirs)
     for i, lab in stream:
         if prev is not None and prev[0] in frames:
             j, lab0 = prev
@@ -72,6 +75,16 @@ def inspect_scene(
                 j, pair, lab0, lab, model, shared.pop_frame(lab0.timestamp_ns), region,
                 prediction=predictions(j, pair) if predictions else None,
             )  # fmt: skip
+            p = state.prediction
+            if p is not None and p.track is None:
+                if last is not None and j != last + 1:  # a gap in the frames: tracks restart
+                    tracker = Tracker()
+                fr = FrameInstances(pair.frame0.points, p.flow, p.instance, p.ego_motion,
+                                    pair.dt_s)  # fmt: skip
+                state = dataclasses.replace(
+                    state, prediction=dataclasses.replace(p, track=tracker.step(fr))
+                )
+                last = j
             done += 1
             if progress:
                 progress(done, len(wanted))

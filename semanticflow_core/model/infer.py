@@ -3,7 +3,8 @@ label, written in the predictions layout of DESIGN.md (``flow`` (N, 3), ``label`
 int32, argmax of M)), plus ``label_score`` (N, the softmax probability of that label),
 ``instance`` (N, int32: the mask head's foreground grouped into instances by distance
 and flow, :mod:`.instances`, which is what ``eval`` and ``bench`` score),
-``instance_score`` (their confidences, for AP) and the ``ego_motion`` used.
+``instance_score`` (their confidences, for AP), ``track`` (N, int32: the instances
+linked across frames by the flow, :mod:`.tracks`; 0 = none) and the ``ego_motion`` used.
 
 Points the network does not see (ground, when the run removed it; points outside the
 training crop) get the ego flow and label 0. F_ego comes from the poses; a scene without
@@ -19,6 +20,7 @@ coordinates are not numbers), and ``point_valid`` marks them (:mod:`..data.valid
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +42,7 @@ from .gate import GateConfig, gate_keep, gated
 from .instances import instance_scores, split_instances
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
+from .tracks import FrameInstances, Tracker, TrackingConfig
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,7 @@ class Prediction:
     seen1: np.ndarray | None = None  # (M,) bool, the points of t+1 the network saw
     fg_prob: np.ndarray | None = None  # (N,) L_BF's p_fg (0 for unseen points)
     cut: np.ndarray | None = None  # (N,) bool, foreground t+1 shows still (.split)
+    track: np.ndarray | None = None  # (N,) int32 track ids (.tracks; 0 = none)
 
 
 def predict_pair(
@@ -194,13 +198,17 @@ def infer_scene(
     coarse: CoarseConfig | None = None,
     refine: RefineConfig | None = None,
     gate: GateConfig | None = None,
+    tracking: TrackingConfig | None = None,
 ) -> int:
     """Predict every pair of ``scene`` into ``out`` (atomically); returns frames written.
     Without poses, F_ego is the coarse stage's (``coarse``: the run's CoarseConfig).
     ``refine`` replaces each moving instance's flow by its rigid fit (:mod:`.refine`);
     ``gate`` then gives the ego flow to the points the network does not call moving
-    (:mod:`.gate`)."""
+    (:mod:`.gate`). Each point also gets a ``track`` id, its instance linked across the
+    frames by the written flow (:mod:`.tracks`), and the file the tracks' summaries
+    (attribute ``tracks``, JSON: frames, point counts, mean speed)."""
     egos = None if has_ego_motion(scene) else coarse_ego_motions(scene, coarse or CoarseConfig())
+    tracker = Tracker(tracking or TrackingConfig())
     with SceneWriter(out, attrs=attrs) as w:
         for i, pair in enumerate(scene.pairs()):
             em = None if egos is None else egos[i]
@@ -208,6 +216,9 @@ def infer_scene(
             flow = p.flow if refine is None else refined_flow(pair, p, refine)
             if gate is not None and gate.mode != "off":
                 flow = gated_flow(pair, p, gate, flow)
+            f0 = pair.frame0
+            track = tracker.step(FrameInstances(f0.points, flow, p.instance, p.ego_motion,
+                                                pair.dt_s))  # fmt: skip
             valid = scene.point_valid(i)
             origin_flow = p.ego_motion[:3, 3].astype(np.float32)  # transform(T, 0) - 0
             data = {
@@ -216,6 +227,7 @@ def infer_scene(
                 "label_score": expand(p.score, valid, 1.0),  # as unseen points
                 "instance": expand(p.instance, valid, 0),
                 "instance_score": expand(p.instance_score, valid, 0.0),
+                "track": expand(track, valid, 0),
             }
             w.add_group(
                 pair.frame0.timestamp_ns,
@@ -223,4 +235,6 @@ def infer_scene(
             )
             if progress:
                 progress(i + 1, scene.num_pairs)
+        w.set_attr("tracks", json.dumps([t.to_json() for t in tracker.summary()]))
+        w.set_attr("tracking", json.dumps(tracker.cfg.to_dict()))
         return w.count

@@ -134,9 +134,15 @@ def test_predicted_flow_equals_the_models_output(logged):
         np.testing.assert_allclose(last, v[sel], atol=1e-5)
         labels = rec.one(E.INSTANCES_SLOTS, frame=i).array("Points3D:class_ids")
         np.testing.assert_array_equal(labels, pred.label[pred.label > 0])
-        # instances/pred holds what bench scores: the grouped foreground.
-        inst = rec.one(E.INSTANCES_PRED, frame=i).array("Points3D:class_ids")
-        np.testing.assert_array_equal(inst, pred.instance[pred.instance > 0])
+        # instances/pred holds what bench scores, the grouped foreground, coloured by
+        # track: the same points, each instance on one track, its id kept beside it
+        row = rec.one(E.INSTANCES_PRED, frame=i)
+        on = pred.instance > 0
+        np.testing.assert_array_equal(row.array("Points3D:positions"), pts[on])
+        inst, track = row.array("instance"), row.array("Points3D:class_ids")
+        np.testing.assert_array_equal(inst, pred.instance[on])
+        assert all(len(np.unique(track[inst == k])) == 1 for k in np.unique(inst))
+        assert (track > 0).all()
         instances += len(inst)
     assert instances > 0  # the frames' moving cars
 

@@ -124,6 +124,18 @@ def format_summary(s: dict) -> str:
             ]
         ).strip(),
     ]
+    tr = s.get("tracking")
+    if tr:
+        lines += [
+            "",
+            "tracks of moving objects over the sequence (LSTQ's terms; docs/eval.md)",
+            "",
+            "| S_assoc | S_cls | LSTQ | id switches | per 100 object-frames | objects | tracks |",
+            "|---:|---:|---:|---:|---:|---:|---:|",
+            f"| {_f(tr['s_assoc'], 3)} | {_f(tr['s_cls'], 3)} | {_f(tr['lstq'], 3)} | "
+            f"{tr['id_switches']} | {_f(tr['id_switches_per_100'], 2)} | {tr['objects']} | "
+            f"{tr['tracks']} |",
+        ]
     return "\n".join(lines)
 
 
@@ -246,14 +258,26 @@ def bench(args: argparse.Namespace) -> int:
             cells = " | ".join(_f(_finite(r["bucketed"][c]), 3) for c in classes)
             print(f"| {r['method']} | {cells} |")
     if seg:
-        print("\nTable 2: instance segmentation of moving objects (IoU ≥ 0.5)\n")
-        print("| method | AP | PQ | F1 | precision | recall | mIoU | RI | ms/frame |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print(
+            "\nTable 2: instance segmentation of moving objects (IoU ≥ 0.5), and their "
+            "tracks over each scene: LSTQ's S_assoc and id switches per 100 object-frames, "
+            "linked by the flow and, the baseline, by centroids carried by the ego motion\n"
+        )
+        print(
+            "| method | AP | PQ | F1 | precision | recall | mIoU | RI | S_assoc flow | "
+            "IDsw/100 flow | S_assoc centroid | IDsw/100 centroid | ms/frame |"
+        )
+        print("|---|" + "---:|" * 12)
         for r in seg:
             cells = " | ".join(
                 _f(r[k], 3) for k in ("ap", "pq", "f1", "precision", "recall", "miou", "ri")
             )
-            print(f"| {r['method']} | {cells} | {r['ms_per_frame']:.0f} |")
+            tracks = " | ".join(
+                _f(_finite(r.get(f"{k}_{how}")), 3 if k == "s_assoc" else 2)
+                for how in ("flow", "centroid")
+                for k in ("s_assoc", "idsw_100")
+            )
+            print(f"| {r['method']} | {cells} | {tracks} | {r['ms_per_frame']:.0f} |")
     ablation = []
     for ckpt in args.ablation or []:
         model, cfg, state = load_model(ckpt)

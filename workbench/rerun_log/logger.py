@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from semanticflow_core.geometry import inv_se3
+from semanticflow_core.geometry import inv_se3, transform_points
 from semanticflow_core.inspect import FrameState
 from semanticflow_core.inspect.compare import EPE_DELTA, ab_delta
 
@@ -66,6 +66,23 @@ def _context(classes: dict[int, tuple[str, tuple[int, int, int]]]):
         [rr.AnnotationInfo(id=int(i), label=name, color=colour) for i, (name, colour) in
          classes.items()]
     )  # fmt: skip
+
+
+def track_labels(state: FrameState) -> dict[int, tuple[str, tuple[int, int, int]]]:
+    """Per track id in the frame: "track 7 · 9.1 m/s · 12°" (its points' mean motion
+    beyond the ego's, over the pair's interval, and its heading in the ego frame, 0° =
+    ahead, 90° = left) and its fixed colour."""
+    pred, pair = state.prediction, state.pair
+    assert pred is not None and pred.track is not None
+    pts = pair.frame0.points.astype(np.float64)
+    residual = pts + pred.flow - transform_points(pred.ego_motion, pts)
+    out = {}
+    for k in ids_in(pred.track):
+        d = residual[pred.track == k].mean(0)
+        speed = float(np.linalg.norm(d[:2])) / pair.dt_s
+        heading = float(np.degrees(np.arctan2(d[1], d[0])))
+        out[k] = (f"track {k} · {speed:.1f} m/s · {heading:.0f}°", palette.instance_colour(k))
+    return out
 
 
 def _instance_context(ids: list[int], what: str):
@@ -248,7 +265,16 @@ class FrameLogger:
         """The instances bench scores, and (group ``slots``) the mask argmax."""
         pred = state.prediction
         pts, r = state.pair.frame0.points, 2.5 * self.cfg.point_radius_px
-        if "instances" in self.groups:
+        if "instances" in self.groups and pred.track is not None:
+            # by track: an object keeps its colour across frames; each label says its
+            # id, speed and heading in this frame (docs/rerun.md)
+            m = pred.track > 0
+            self._points(
+                at(E.INSTANCES_PRED), pts[m], class_ids=pred.track[m], radius=r,
+                score=pred.instance_score[m], instance=pred.instance[m],
+                context=_context({0: ("none", palette.BACKGROUND)} | track_labels(state)),
+            )  # fmt: skip
+        elif "instances" in self.groups:
             m = pred.instance > 0
             self._points(
                 at(E.INSTANCES_PRED), pts[m], class_ids=pred.instance[m], radius=r,
