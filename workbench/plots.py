@@ -46,7 +46,7 @@ def topdown_png(
     import matplotlib.pyplot as plt
 
     pair = source if isinstance(source, FramePair) else None
-    f = pair.frame0 if pair is not None else source
+    f = source.frame0 if isinstance(source, FramePair) else source
     p = f.points
     inside = (np.abs(p[:, 0]) < extent_m) & (np.abs(p[:, 1]) < extent_m)
     ground = f.ground_mask if f.ground_mask is not None else np.zeros(f.num_points, bool)

@@ -44,7 +44,7 @@ def check_port(host: str, port: int, flag: str = "--host", port_flag: str = "--p
 def is_loopback(host: str) -> bool:
     """Whether every address ``host`` names is a loopback one (False when unresolvable)."""
     try:
-        addrs = {info[4][0] for info in socket.getaddrinfo(host, None)}
+        addrs = {str(info[4][0]) for info in socket.getaddrinfo(host, None)}
         return all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
     except (socket.gaierror, ValueError):
         return False

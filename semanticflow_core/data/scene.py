@@ -307,7 +307,7 @@ def file_kind(path: Path) -> str | None:
     return KINDS.get(kind, f"'{kind}' file")
 
 
-def discover(roots: list[str | Path]) -> Discovery:
+def discover(roots: Sequence[str | Path]) -> Discovery:
     """The scenes ``roots`` name, taken by their ``kind`` attribute: a file is itself, a
     folder gives its ``*.h5`` files, sorted. Sidecars and predictions (by the attribute,
     or by their default names ``*.labels.h5``, ``*.pred.h5``) are skipped, also when named

@@ -77,7 +77,7 @@ def _as_flag(e: InputError, parser: argparse.ArgumentParser, args) -> InputError
         return e
     flag = "--" + field.replace("_", "-")
     sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
-    command = sub.choices.get(getattr(args, "command", None)) if sub else None
+    command = sub.choices.get(str(getattr(args, "command", ""))) if sub else None
     if command is None or flag not in command._option_string_actions:
         return e
     return InputError(flag, e.problem)

@@ -98,7 +98,9 @@ def _ray_session(address: str):
     if address != LOCAL:
         _probe(address)  # ray.init retries an unreachable head for minutes
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
-    opts = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+    opts: dict[str, Any] = {
+        "include_dashboard": False, "log_to_driver": False, "configure_logging": False,
+    }  # fmt: skip
     try:
         if address == LOCAL:
             ray.init(num_cpus=os.cpu_count(), object_store_memory=200 * 1024**2, **opts)

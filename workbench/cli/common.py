@@ -4,6 +4,7 @@ to call the Rerun viewer. Light on imports: every command's start pays for them.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from semanticflow_core.errors import InputError
 
@@ -18,7 +19,7 @@ class Bar:
     def __init__(
         self, desc: str, stages: tuple[str, ...] = (), unit: str = "frame", leave: bool = False
     ):
-        self.bar = None
+        self.bar: Any = None  # a tqdm bar once drawn
         self.desc = desc
         self.stages = stages
         self.unit = unit
@@ -39,9 +40,11 @@ class Bar:
                 total=total, initial=done - 1, desc=desc, unit=self.unit, leave=self.leave
             )
             self.opened += 1
-        self.bar.update(done - self.bar.n)
+        bar = self.bar
+        assert bar is not None  # opened above
+        bar.update(done - bar.n)
         if postfix:
-            self.bar.set_postfix(postfix, refresh=True)
+            bar.set_postfix(postfix, refresh=True)
 
     def close(self) -> None:
         if self.bar is not None:

@@ -302,7 +302,10 @@ def convert_points(args: argparse.Namespace) -> int:
     from semanticflow_core.data.points import convert_points as run
 
     cols = () if args.columns is None else tuple(c.strip() for c in args.columns.split(","))
-    box = None if args.ego_box is None else _number_list("--ego-box", args.ego_box, 4)
+    box = None
+    if args.ego_box is not None:
+        x0, x1, y0, y1 = _number_list("--ego-box", args.ego_box, 4)
+        box = (x0, x1, y0, y1)
     try:
         cfg = PointsConfig(
             columns=cols,
@@ -426,7 +429,7 @@ def plot(args: argparse.Namespace) -> int:
             except OSError as e:
                 raise InputError(args.pred, f"not a readable predictions file ({e})") from None
             title = f"{Path(args.scene).name}, frame {args.frame}: {Path(args.pred).name}"
-            if args.instances:
+            if args.instances and label is not None:
                 instances_png(pair, label, instance, args.out, extent_m=args.extent, title=title)
             else:
                 error_png(pair, flow, args.out, extent_m=args.extent, title=title)

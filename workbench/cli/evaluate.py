@@ -233,8 +233,8 @@ def bench(args: argparse.Namespace) -> int:
     scenes, broken = find_scenes([args.data])  # a broken member: its line, then exit 2
     rows = [r.row() for r in run_bench(scenes, methods, model, cfg, args.max_pairs)]
     for name, (m, c, _) in extra:
-        (r,) = run_bench(scenes, ["semanticflow"], m, c, args.max_pairs)
-        rows.append({**r.row(), "method": name})
+        (scores,) = run_bench(scenes, ["semanticflow"], m, c, args.max_pairs)
+        rows.append({**scores.row(), "method": name})
     flow = [r for r in rows if "three_way" in r]
     seg = [r for r in rows if "pq" in r]
     if flow:
@@ -281,8 +281,8 @@ def bench(args: argparse.Namespace) -> int:
     ablation = []
     for ckpt in args.ablation or []:
         model, cfg, state = load_model(ckpt)
-        (r,) = run_bench(scenes, ["semanticflow"], model, cfg, args.max_pairs)
-        ablation.append({**r.row(), "method": cfg.preset, "step": state["step"]})
+        (scores,) = run_bench(scenes, ["semanticflow"], model, cfg, args.max_pairs)
+        ablation.append({**scores.row(), "method": cfg.preset, "step": state["step"]})
     if ablation:
         print("\nTable 3: loss ablation (3-way EPE in m; segmentation at IoU ≥ 0.5)\n")
         print("| row | runs | steps | BS | FS | FD | 3-way | dynamic IoU | PQ | F1 |")

@@ -103,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
     many = len(scenes) > 1 or any(r.is_dir() for r in args.scenes)  # --out is a folder
     _check_out(args.out, many)
     jobs = [(s, _out_path(s, args.out, many)) for s in scenes]
-    results, todo = [], []
+    results: list[tuple[str, Path, dict]] = []
+    todo: list[tuple[Path, Path]] = []
     for s, o in jobs:  # fail before any work on a bad argument
         with open_scene(s, args.drop_invalid) as scene:  # the dropped points' warning
             status = "forced" if args.force else labels_status(o, scene, cfg)

@@ -154,7 +154,7 @@ def log_scene(
         configs = {"coarse": coarse.to_dict(), "log": cfg.to_dict()}
         if lab is not None:
             configs["coarse (labels file)"] = lab.attrs.get("config", {})
-        if checkpoint:
+        if model is not None:
             configs["checkpoint"] = {"path": str(checkpoint), "crop_m": model.crop_m,
                                      "remove_ground": model.remove_ground}  # fmt: skip
         if pred:

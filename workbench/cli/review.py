@@ -133,7 +133,7 @@ def _commands(
 ) -> dict[str, str]:
     """What opens ``frame`` (for entry ``e``): both models in an A/B review, else the one
     behind the predictions where they are reviewed."""
-    if rep.compare is not None:
+    if rep.compare is not None and rep.pred is not None:  # A/B: both files reviewed
         return ab_commands(rep.scene, frame, labels, rep.pred, rep.compare, checkpoint, ck_b, flags)
     ck = checkpoint if e is None else entry_checkpoint(e, checkpoint)
     return open_commands(rep.scene, frame, labels, ck, flags=flags)
@@ -220,13 +220,13 @@ def format_report(
         "| rank | frame | score | entries | by kind |",
         "|---:|---:|---:|---:|---|",
     ]
-    shown = rep.frames[:top]
-    for r, f in enumerate(shown, start=1):
+    frames = rep.frames[:top]
+    for r, f in enumerate(frames, start=1):
         kinds = ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in sorted(f.counts.items()))
         gt = "" if f.ground_truth else " (no ground truth)"
         lines.append(f"| {r} | {f.frame} | {f.score:.2f} | {f.entries} | {kinds or '-'}{gt} |")
     lines += ["", "open a frame"]
-    for f in shown:
+    for f in frames:
         if f.entries:
             c = _commands(rep, f.frame, labels, checkpoint, ck_b, flags=flags)
             lines.append(f"- frame {f.frame}: `{c['rerun']}` or `{c['viser']}`")

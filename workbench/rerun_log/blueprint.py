@@ -9,6 +9,8 @@ place."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from . import entities as E
 
 # Visible when the recording opens; every other layer is one click away in the tree.
@@ -101,7 +103,7 @@ def default_blueprint(compare: bool = False, harm: bool = False, losses: bool = 
     import_rerun()
     import rerun.blueprint as rrb
 
-    hidden = {p: rrb.EntityBehavior(visible=False) for p in HIDDEN_IN_SCENE}
+    hidden: dict[Any, Any] = {p: rrb.EntityBehavior(visible=False) for p in HIDDEN_IN_SCENE}
     if harm:  # the same points as pc0, in the residual's colours
         hidden[E.PC0] = hidden.pop(E.FLOW_RESIDUAL)
     scene = rrb.Spatial3DView(

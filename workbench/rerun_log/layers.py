@@ -48,7 +48,8 @@ def residual_legend() -> dict[int, tuple[str, tuple[int, int, int]]]:
     for k in range(_RESIDUAL_BINS + 1):
         label = (f"‖F − F_ego‖ {cm(k)}–{cm(k + 1)} cm" if k < _RESIDUAL_BINS
                  else f"‖F − F_ego‖ ≥ {cm(k)} cm")  # fmt: skip
-        out[k + 1] = (label, tuple(int(c) for c in colours[k]))
+        r, g, b = (int(c) for c in colours[k])
+        out[k + 1] = (label, (r, g, b))
     return out
 
 
@@ -98,7 +99,7 @@ def scored(state: FrameState) -> np.ndarray:
 
 def ids_in(*arrays: np.ndarray) -> list[int]:
     """The positive ids present in any of ``arrays``, sorted."""
-    ids = set()
+    ids: set[int] = set()
     for a in arrays:
         if a is not None:
             ids.update(int(i) for i in np.unique(a) if i > 0)

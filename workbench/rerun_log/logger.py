@@ -219,6 +219,7 @@ class FrameLogger:
         if "flow" not in self.groups:
             return
         pred = state.prediction
+        assert pred is not None  # logged for frames with a prediction
         pts = state.pair.frame0.points
         v = arrow_vectors(pts, pred.flow, display_motion(state)[0], self.cfg)
         sel = arrow_selection(v, self.cfg)
@@ -245,25 +246,27 @@ class FrameLogger:
         """Ground-truth arrows, the confusion (of the model, else of ψ) and the moving
         ground-truth objects."""
         f = state.pair.frame0
+        assert f.flow is not None and state.gt_objects is not None  # frames with ground truth
         if "flow" in self.groups:
             ok = f.valid_flow_mask()
             v = arrow_vectors(f.points, f.flow, display_motion(state)[0], self.cfg)
             v[~ok] = 0.0  # invalid ground truth draws no arrow
             sel = arrow_selection(v, self.cfg)
             self._arrows(E.FLOW_GT, f.points[sel], v[sel], [palette.GT_ARROW])
-        if "confusion" in self.groups:
+        if "confusion" in self.groups and state.confusion is not None:
             m = scored(state)
             self._points(E.FLOW_CONFUSION, f.points[m], class_ids=state.confusion[m])
         if "instances" in self.groups:
             ids = state.gt_objects
-            m = ids > 0
-            self._points(E.INSTANCES_GT, f.points[m], class_ids=ids[m],
+            on = ids > 0
+            self._points(E.INSTANCES_GT, f.points[on], class_ids=ids[on],
                          radius=2.5 * self.cfg.point_radius_px,
                          context=_instance_context(ids_in(ids), "object"))  # fmt: skip
 
     def log_instances(self, state: FrameState, at=_same) -> None:
         """The instances bench scores, and (group ``slots``) the mask argmax."""
         pred = state.prediction
+        assert pred is not None  # logged for frames with a prediction
         pts, r = state.pair.frame0.points, 2.5 * self.cfg.point_radius_px
         if "instances" in self.groups and pred.track is not None:
             # by track: an object keeps its colour across frames; each label says its
@@ -299,15 +302,16 @@ class FrameLogger:
         """Each GRU iteration's arrows (group ``gru``) and mask argmax (``gru_labels``) on
         the gru_iter timeline; nothing for a prediction read from a file."""
         pred = state.prediction
-        if pred.output is None or not {"gru", "gru_labels"} & self.groups:
+        if pred is None or pred.output is None or not {"gru", "gru_labels"} & self.groups:
             return
+        output = pred.output
         pts = state.pair.frame0.points
         rec = state.trace.stage("model/gru", state.timestamp_ns)
         k_max = sum(1 for key in rec if key.startswith("flow_"))
         motion, _ = display_motion(state)
         final = arrow_vectors(pts, pred.flow, motion, self.cfg)
         sel = arrow_selection(final, self.cfg)  # the final flow's arrows, at every k
-        ctx = _instance_context(list(range(1, pred.output.logits.shape[1])), "slot")
+        ctx = _instance_context(list(range(1, output.logits.shape[1])), "slot")
         for k in range(1, k_max + 1):
             self.set_time(state, k)
             v = arrow_vectors(pts, rec[f"flow_{k}"], motion, self.cfg)

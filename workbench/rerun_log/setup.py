@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from semanticflow_core.atomic import check_output_file
 from semanticflow_core.errors import InputError
@@ -43,7 +44,10 @@ class Sink:
 
     @classmethod
     def of(cls, args: argparse.Namespace) -> Sink:
-        return cls(**{f.name: getattr(args, f.name, f.default) for f in dataclasses.fields(cls)})
+        values: dict[str, Any] = {
+            f.name: getattr(args, f.name, f.default) for f in dataclasses.fields(cls)
+        }
+        return cls(**values)
 
     @property
     def address(self) -> str:

@@ -102,10 +102,11 @@ def sweep_values(c: Control, n: int) -> list:
     be fewer than ``n``)."""
     if not c.numeric:
         raise ValueError(f"{c.key} is not numeric")
-    lo = c.lo
-    raw = np.linspace(lo, c.hi, max(n, 2))
-    snapped = lo + np.round((raw - lo) / c.step) * c.step
-    vals = [c.clean(v) for v in np.clip(snapped, lo, c.hi)]
+    assert c.lo is not None and c.hi is not None and c.step is not None  # numeric
+    lo, hi, step = c.lo, c.hi, c.step
+    raw = np.linspace(lo, hi, max(n, 2))
+    snapped = lo + np.round((raw - lo) / step) * step
+    vals = [c.clean(v) for v in np.clip(snapped, lo, hi)]
     return list(dict.fromkeys(vals))
 
 
@@ -117,6 +118,10 @@ def widget(where, c: Control) -> Any:
         return where.checkbox(label, key=c.key, help=c.doc)
     if c.kind == "select":
         return where.selectbox(label, c.options, key=c.key, help=c.doc)
+    assert c.lo is not None and c.hi is not None and c.step is not None  # a number
+    lo: int | float
+    hi: int | float
+    step: int | float
     if c.is_int:
         lo, hi, step, fmt = int(c.lo), int(c.hi), int(c.step), None
     else:

@@ -174,6 +174,7 @@ def _thresholds() -> dict:
                     name, spec.lo, spec.hi, spec.value, spec.step, help=spec.doc, key=key
                 )
             elif spec.kind == "float":
+                assert spec.lo is not None and spec.hi is not None and spec.step is not None
                 values[name] = st.slider(
                     name, float(spec.lo), float(spec.hi), float(spec.value), float(spec.step),
                     help=spec.doc, key=key,
@@ -333,11 +334,13 @@ def render(scene: str | Path | None = None) -> None:
     except InputError as e:
         st.error(f"These thresholds make no sense: {e}")
         return
-    labels = labels.strip() or None
-    mtimes = (_mtime(str(path)), _mtime(labels), _mtime(pred))
+    labels_path = labels.strip() or None
+    mtimes = (_mtime(str(path)), _mtime(labels_path), _mtime(pred))
     try:
-        with st.spinner(f"reviewing {path.name}" + ("" if labels else " (labelling in memory)")):
-            rep = _report(str(path), mtimes, labels, pred, frames.strip(), cfg.to_dict())
+        with st.spinner(
+            f"reviewing {path.name}" + ("" if labels_path else " (labelling in memory)")
+        ):
+            rep = _report(str(path), mtimes, labels_path, pred, frames.strip(), cfg.to_dict())
     except InputError as e:
         from semanticflow_core.review.scene import NEEDS_GT_OR_PRED
 
@@ -353,7 +356,7 @@ def render(scene: str | Path | None = None) -> None:
         st.success("no failures found with these thresholds")
     else:
         st.dataframe(entry_rows(rep.entries), hide_index=True, key="review_table")
-        _drill_down(rep, path, labels)
+        _drill_down(rep, path, labels_path)
     st.subheader("frames")
     st.dataframe(
         [

@@ -243,7 +243,7 @@ def _sweep(res: TuneResult, ctrls, cfg: CoarseConfig, mtime: int) -> None:
         return
     base = CoarseConfig.from_dict(req["cfg"])
     section, name = req["key"].split(".")
-    points = []
+    points: list[tuple[object, dict | None, str | None]] = []  # (value, summary, error)
     bar = st.progress(0.0, text=f"sweeping {req['key']}")
     for j, v in enumerate(req["values"]):
         try:

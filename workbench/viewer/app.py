@@ -13,6 +13,7 @@ import threading
 import time
 from collections import OrderedDict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -85,8 +86,9 @@ class ViewerApp:
         self.error: str | None = None
         self.state: FrameState | None = None
         self.selected: int | None = None
-        self.handles: dict[str, object] = {}
-        self._cache: OrderedDict[tuple[int, str], FrameState] = OrderedDict()
+        self.handles: dict[str, Any] = {}  # viser's scene handles, by layer name
+        # (frame, coarse config digest) for A's states, (frame, digest, "B") for B's
+        self._cache: OrderedDict[tuple, FrameState] = OrderedDict()
         self._lock = threading.RLock()
         self._wanted: tuple[int, str] | None = None
         self._stop = threading.Event()
@@ -107,7 +109,9 @@ class ViewerApp:
         except BaseException:
             self.server.stop()
             raise
-        self._player = threading.Thread(target=self._play_loop, name="viewer-play", daemon=True)
+        self._player: threading.Thread = threading.Thread(
+            target=self._play_loop, name="viewer-play", daemon=True
+        )
         self._player.start()
 
     # ------------------------------------------------------------------ GUI
@@ -197,9 +201,11 @@ class ViewerApp:
 
     def shown(self) -> FrameState:
         """The state the layers draw: A's, or B's when showing B."""
+        st = self.state
+        assert st is not None  # a frame is shown from the start (or the viewer fails)
         if self.showing == "B":
-            return self.compare_for(self.state.index, self.cfg)
-        return self.state
+            return self.compare_for(st.index, self.cfg)
+        return st
 
     def labels_source(self) -> str:
         if self.labels is not None and self.cfg.digest() == self.base_cfg.digest():
@@ -235,6 +241,7 @@ class ViewerApp:
         invalid combination is shown and changes nothing."""
         try:
             cfg = self.controls.config()
+            assert isinstance(cfg, CoarseConfig)  # the controls edit the coarse config
         except InputError as e:
             self.error = str(e)
             self.threshold_error.content = f"**invalid thresholds, not applied:** {e}"
@@ -293,6 +300,7 @@ class ViewerApp:
         """In B − A mode the points of t carry the delta's colours; the panel says which
         model is shown and the frame's flow metrics of both."""
         a = self.state
+        assert a is not None
         b = self.compare_for(a.index, self.cfg)
         delta, kind = ab_delta(a, b)
         self._delta = delta
@@ -314,6 +322,7 @@ class ViewerApp:
 
     def _status_text(self, layers: L.Layers) -> str:
         st = self.state
+        assert st is not None
         f0 = st.pair.frame0
         lines = [
             f"**frame {st.index}** (0–{self.num_frames - 1}; {f0.timestamp_ns} ns), "

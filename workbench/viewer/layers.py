@@ -179,7 +179,7 @@ def build_layers(state: FrameState, colour_by: str = "instance", max_arrows: int
         )
     else:
         notes.append("no checkpoint: no predicted flow, labels, losses or EPE")
-    if state.has_ground_truth:
+    if state.has_ground_truth and f0.flow is not None:
         valid = f0.valid_flow_mask()
         arrows["flow_gt"] = flow_arrows(
             p0, f0.flow, ego, valid, min_len, max_arrows, palette.GT_ARROW
@@ -235,7 +235,8 @@ def harm_lines(state: FrameState) -> list[str]:
         out.append(f"- ψ-static moved > {moved:g} m: {_pct(h.static.share)} of "
                    f"{h.static.points} points")  # fmt: skip
         for what, bands in (("range", h.range_bands), ("height", h.height_bands)):
-            out.append(f"- by {what}: " + ", ".join(f"{b.label} {_pct(b.share)}" for b in bands))
+            shares = ", ".join(f"{b.label} {_pct(b.share)}" for b in bands or ())
+            out.append(f"- by {what}: {shares}")
     if h.instances is not None:
         ids = ", ".join(str(x.instance_id) for x in h.instances)
         out.append(f"- predicted instances on ψ-static points: {len(h.instances)}"

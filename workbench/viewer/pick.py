@@ -67,7 +67,7 @@ def point_values(state: FrameState, i: int) -> dict[str, object]:
         out["pred_score"] = float(state.prediction.score[i])
         out["pred_instance"] = int(state.prediction.instance[i])
         out["seen"] = bool(state.prediction.seen[i])
-    if state.has_ground_truth:
+    if state.has_ground_truth and f0.flow is not None and state.gt_dynamic is not None:
         out["gt_valid"] = bool(f0.valid_flow_mask()[i])
         out["gt_flow"] = _vec(f0.flow[i].astype(np.float64))
         out["gt_residual_m"] = float(np.linalg.norm(f0.flow[i] - ego_flow))
