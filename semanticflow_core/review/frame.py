@@ -44,6 +44,8 @@ class ReviewFrame:
         pred_dynamic: (N,) bool predicted residual speed ≥ 0.5 m/s; None without --pred.
         pred_speed: (N,) predicted residual speed (m/s); None without predictions.
         pred_label: (N,) int predicted mask labels (0 = static); None without.
+        pred_track: (N,) int the prediction's track ids (``infer`` writes them; 0 = none);
+            None without, or for a file older than the tracks.
     """
 
     index: int
@@ -61,6 +63,7 @@ class ReviewFrame:
     pred_dynamic: np.ndarray | None = None
     pred_speed: np.ndarray | None = None
     pred_label: np.ndarray | None = None
+    pred_track: np.ndarray | None = None
 
     @property
     def has_gt(self) -> bool:
@@ -78,6 +81,7 @@ def review_inputs(
     pred_flow: np.ndarray | None = None,
     pred_label: np.ndarray | None = None,
     pred_ego: np.ndarray | None = None,
+    pred_track: np.ndarray | None = None,
 ) -> ReviewFrame:
     """The arrays of frame t. The predicted residual is taken against the ground-truth
     ego motion when there is ground truth (as ``semanticflow eval``), else against the
@@ -117,6 +121,8 @@ def review_inputs(
         kw["pred_speed"] = speed / dt
         kw["pred_dynamic"] = kw["pred_speed"] >= DYNAMIC_SPEED_MPS
         kw["pred_label"] = np.asarray(pred_label, np.int64)
+        if pred_track is not None:
+            kw["pred_track"] = np.asarray(pred_track, np.int64)
         if gt:
             kw["epe"] = np.linalg.norm(pred_flow - f.flow, axis=1)
     return ReviewFrame(

@@ -24,7 +24,7 @@ from ..coarse.window import label_frames
 from ..data.frame import FramePair
 from ..data.scene import Scene
 from ..errors import InputError
-from ..eval.evaluate import open_predictions, read_prediction
+from ..eval.evaluate import open_predictions, read_prediction, read_tracks
 from .compare import compare_frame
 from .frame import ReviewFrame, review_inputs
 from .kinds import review_frame
@@ -131,14 +131,15 @@ def reviewed_frames(
                     continue
                 pair = scene.pair(i)
                 f0 = pair.frame0
-                flow = label = ego = None
+                flow = label = ego = track = None
                 if pred is not None:
                     flow, label, _ = read_prediction(
                         pred, f0.timestamp_ns, f0.num_points, pred_path, i
                     )
                     g = pred[str(f0.timestamp_ns)]
                     ego = np.asarray(g["ego_motion"][()], np.float64) if "ego_motion" in g else None
-                x = review_inputs(i, pair, lab, flow, label, ego)
+                    track = read_tracks(pred, f0.timestamp_ns, f0.num_points, pred_path, i)
+                x = review_inputs(i, pair, lab, flow, label, ego, track)
                 if pred_b is None:
                     entries = review_frame(x, cfg)
                 else:

@@ -11,7 +11,11 @@ its :class:`EntryFacts` (what it is about, in the frame it was found on, see
   static points (a parked car); ``merged`` by the two largest moving objects in the
   cluster ("gt:3+7"). Entries of one (kind, source, id) whose frames are at most
   ``max_gap`` frames apart form one track.
-* **By linking** otherwise (no ground truth, or a false-dynamic segment of background):
+* **By the model's own tracks** where no ground-truth id names the entry and it is about
+  a prediction whose file has tracks (``infer`` writes them, :mod:`..model.tracks`): the
+  track holding at least half of its points ("track:ID"), runs split as above.
+* **By linking** otherwise (no ground truth, or a false-dynamic segment of background;
+  labels and prediction files older than the tracks):
   an entry at t continues a track of the same kind, source and side whose entry at t−1,
   moved by its points' mean flow (ground truth, else predicted, else the ego flow: in
   frame t's coordinates by the flow convention), lands within ``link_radius_m`` of the
@@ -85,6 +89,9 @@ class EntryFacts:
         moved: (x, y, z) its centroid moved by its points' mean flow: where it should be
             at t+1, in frame t+1's coordinates.
         side: the entry's ``details['side']`` (which way a disagreement goes), or "".
+        track_key: "track:ID", the model's own track holding most of the entry's points,
+            for an entry about the prediction whose file has tracks (model/tracks.py);
+            None otherwise.
     """
 
     entry: ReviewEntry
@@ -93,6 +100,7 @@ class EntryFacts:
     speed_mps: float
     moved: tuple[float, float, float]
     side: str = ""
+    track_key: str | None = None
 
     @property
     def frame(self) -> int:
@@ -121,7 +129,20 @@ def entry_facts(
     shift = flow[idx].mean(axis=0) if flow is not None and len(idx) else np.zeros(3)
     mx, my, mz = (float(a + b) for a, b in zip(e.centroid, shift, strict=True))
     moved = (mx, my, mz)
-    return EntryFacts(e, gt_key, category, v, moved, str(e.details.get("side", "")))
+    side = str(e.details.get("side", ""))
+    return EntryFacts(e, gt_key, category, v, moved, side, _track_key(e, x))
+
+
+def _track_key(e: ReviewEntry, x: ReviewFrame) -> str | None:
+    """The model's track behind an entry about the prediction: the track holding at
+    least half of its points (an entry about the labels, or on no track: None)."""
+    if x.pred_track is None or e.source == "labels" or not len(e.indices):
+        return None
+    on = x.pred_track[e.indices]
+    on = on[on > 0]
+    if len(on) * 2 < len(e.indices):
+        return None
+    return f"track:{int(np.bincount(on).argmax())}"
 
 
 def _gt_key(e: ReviewEntry, x: ReviewFrame, merge_min_points: int) -> str | None:
@@ -145,8 +166,9 @@ class FailureTrack:
     Attributes:
         scene: the scene file's name (not its folder: the id survives a moved dataset).
         kind, source: as the entries'.
-        key: what the track follows: "SOURCE/gt:ID" or "SOURCE/SIDE/link:ID@X,Y" (the
-            first entry's id and rounded centroid).
+        key: what the track follows: "SOURCE/gt:ID", "SOURCE/track:ID" (the model's
+            track) or "SOURCE/SIDE/link:ID@X,Y" (the first entry's id and rounded
+            centroid).
         entries: its entries' facts, in frame order.
     """
 
@@ -208,8 +230,9 @@ def build_tracks(
     linked: dict[tuple[str, str, str], list[EntryFacts]] = {}
     for f in facts:
         e = f.entry
-        if f.gt_key is not None:
-            by_gt.setdefault((e.kind, e.source, f.gt_key), []).append(f)
+        key = f.gt_key if f.gt_key is not None else f.track_key  # the model's own tracks
+        if key is not None:
+            by_gt.setdefault((e.kind, e.source, key), []).append(f)
         else:
             linked.setdefault((e.kind, e.source, f.side), []).append(f)
     out: list[FailureTrack] = []

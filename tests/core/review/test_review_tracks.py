@@ -57,3 +57,32 @@ def test_model_moving_static_points_rank_first_and_ids_are_stable():
     assert [t.id for t in again] == [t.id for t in tracks]
     assert len({t.id for t in tracks}) == 3 and all(len(t.id) == 12 for t in tracks)
     assert np.isclose(tracks[1].severity, 9.0 * 2)
+
+
+def test_the_model_s_own_tracks_group_its_failures_where_linking_would_not():
+    """A prediction file with tracks (infer writes them): entries about the model on one
+    track form one failure track, though the object jumps 6 m between frames (beyond
+    any link radius); without the tracks, the linking keeps them apart."""
+    from semanticflow_core.review.frame import ReviewFrame
+    from semanticflow_core.review.tracks import entry_facts
+
+    def entry(frame, x):
+        return ReviewEntry(frame, frame * 100, "disagree_dynamic", "pred-vs-labels", 3, 10,
+                           1.0, 1.0, "why", (x, 0.0, 0.0), {"side": "prediction"},
+                           indices=np.arange(10))  # fmt: skip
+
+    def frame(i, track):
+        n = 12
+        z = np.zeros(n, bool)
+        return ReviewFrame(i, i * 100, np.zeros((n, 3), np.float32), ~z, z, np.zeros(n, int),
+                           pred_track=track)  # fmt: skip
+
+    on_7 = np.r_[np.full(10, 7), 0, 0]
+    facts = [entry_facts(entry(t, 6.0 * t), frame(t, on_7), None) for t in range(3)]
+    assert [f.track_key for f in facts] == ["track:7"] * 3
+    (tr,) = build_tracks("s.h5", facts, TrackConfig(link_radius_m=2.0))
+    assert tr.key == "pred-vs-labels/track:7" and tr.frames == (0, 1, 2)
+    old = [entry_facts(entry(t, 6.0 * t), frame(t, None), None) for t in range(3)]
+    assert len(build_tracks("s.h5", old, TrackConfig(link_radius_m=2.0))) == 3
+    half = np.r_[np.full(4, 7), np.zeros(8, int)]  # under half of the entry on a track
+    assert entry_facts(entry(0, 0.0), frame(0, half), None).track_key is None
