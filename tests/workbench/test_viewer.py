@@ -325,3 +325,39 @@ def test_compare_flips_between_a_b_and_the_delta(sim_scene):
 
 def test_compare_needs_model_a(sim_scene):
     _one_line_error(run("view", sim_scene, "--compare", VARIED, "--port", "0"), "needs model A")
+
+
+def test_a_prediction_file_colours_by_track_and_a_click_shows_the_track(sim_scene, tmp_path):
+    """view --pred: infer's file instead of a model; 'predicted track' colours each
+    object as across frames, and the clicked point's panel names its track, the frames
+    it spans and its mean speed (the file's track summaries)."""
+    import json
+
+    import h5py
+
+    from workbench.viewer.pick import point_values
+
+    pred = tmp_path / "p.h5"
+    assert run("infer", sim_scene, "--checkpoint", CKPT, "--out", pred).returncode == 0
+    with h5py.File(pred) as f:
+        summary = {t["id"]: t for t in json.loads(f.attrs["tracks"])}
+    a = ViewerApp(sim_scene, frame=FRAME, context=CONTEXT, port=0, predictions=pred)
+    try:
+        st = a.state
+        assert st is not None and st.prediction is not None and st.prediction.track is not None
+        assert "predicted track" in a.colour_by.options
+        a.colour_by.value = "predicted track"
+        np.testing.assert_array_equal(
+            a.handles["pc0"].colors, palette.instance_colours(st.prediction.track)
+        )
+        i = int(np.flatnonzero(st.prediction.track > 0)[0])
+        k = int(st.prediction.track[i])
+        v = point_values(st, i, a.tracks)
+        frames = summary[k]["frames"]
+        assert v["pred_track"] == k
+        assert v["track_frames"] == f"{frames[0]}–{frames[-1]} ({len(frames)} frames)"
+        assert v["track_speed_mps"] == pytest.approx(summary[k]["mean_speed_mps"])
+    finally:
+        a.close()
+    with pytest.raises(InputError, match="--checkpoint or --pred, not both"):
+        ViewerApp(sim_scene, load_setup(CKPT), port=0, predictions=pred)

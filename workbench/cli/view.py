@@ -19,6 +19,10 @@ def register(sub) -> None:
     )
     p.add_argument("scene", type=Path, help="the scene file (.h5)")
     p.add_argument("--checkpoint", type=Path, help="a trained model: flow, labels, losses, EPE")
+    p.add_argument(
+        "--pred", type=Path, help="a predictions file (infer's) instead of a model: its flow, "
+        "instances and tracks (colour by 'predicted track'; a click shows the track)",
+    )  # fmt: skip
     p.add_argument("--compare", type=Path, metavar="B.pt", help="model B: flip the layers "
                    "between A (--checkpoint), B and the delta colouring B − A")  # fmt: skip
     p.add_argument("--preset", help="refuse a checkpoint from another preset")
@@ -102,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from ..viewer import ViewerApp
 
     app = ViewerApp(scene, model, labels, args.frame, args.context, host, args.port,
-                    compare=compare)  # fmt: skip
+                    compare=compare, predictions=args.pred)  # fmt: skip
     url = f"http://{host}:{app.server.get_port()}"
     print(f"semanticflow view: serving {args.scene.name} at {url} (Ctrl-C to stop)", flush=True)
     # SIGTERM stops as Ctrl-C does (dufomap installs a handler that dumps a stack trace).

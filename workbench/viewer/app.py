@@ -9,6 +9,7 @@ it per frame and config, and draws it through :func:`layers.build_layers`.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections import OrderedDict
@@ -22,8 +23,10 @@ from semanticflow_core.coarse.labels_file import LabelsFile
 from semanticflow_core.coarse.window import label_frames
 from semanticflow_core.data.scene import Scene, open_scene
 from semanticflow_core.errors import InputError
+from semanticflow_core.eval.evaluate import open_predictions
 from semanticflow_core.inspect import FrameState, ModelSetup, frame_state
 from semanticflow_core.inspect.compare import ab_delta, compare_state
+from semanticflow_core.inspect.predictions import file_prediction
 
 from .. import palette
 from . import layers as L
@@ -69,6 +72,7 @@ class ViewerApp:
         port: int = 8080,
         verbose: bool = False,
         compare: ModelSetup | None = None,
+        predictions: str | Path | None = None,
     ):
         self.scene = scene if isinstance(scene, Scene) else open_scene(scene)
         self.num_frames = len(self.scene) - 1  # frames t with a t+1
@@ -80,6 +84,18 @@ class ViewerApp:
         if compare is not None and model is None:
             raise InputError("--compare", "needs model A: --checkpoint A.pt")
         self.compare = compare
+        if predictions is not None and model is not None:
+            raise InputError("--pred", "the model is --checkpoint or --pred, not both")
+        # a prediction file (infer's): its flow, instances and tracks, and the tracks'
+        # summaries for the clicked point
+        self.pred_path = None if predictions is None else Path(predictions)
+        self._pred = None
+        self.tracks: dict[int, dict] = {}
+        if self.pred_path is not None:
+            self._pred = open_predictions(self.pred_path, self.scene, list(range(self.num_frames)))
+            self.tracks = {
+                int(t["id"]): t for t in json.loads(self._pred.attrs.get("tracks", "[]"))
+            }
         self.showing = "A"  # which model the layers show: A, B or B − A (AB_MODES)
         self.base_cfg = _sidecar_config(labels) if labels is not None else CoarseConfig()
         self.cfg = self._cfg_wanted = self.base_cfg
@@ -108,6 +124,8 @@ class ViewerApp:
                 raise InputError(None, self.frame_error or "the first frame cannot be shown")
         except BaseException:
             self.server.stop()
+            if self._pred is not None:
+                self._pred.close()
             raise
         self._player: threading.Thread = threading.Thread(
             target=self._play_loop, name="viewer-play", daemon=True
@@ -169,7 +187,12 @@ class ViewerApp:
         else:
             got = dict(label_frames(self.scene, i, i + 2, cfg, self.context))
             lab0, lab1 = got[i], got[i + 1]
-        state = frame_state(i, self.scene.pair(i), lab0, lab1, self.model)
+        pair = self.scene.pair(i)
+        prediction = None
+        if self._pred is not None and self.pred_path is not None:
+            with self._lock:  # one HDF5 handle, read from the GUI's threads
+                prediction = file_prediction(self._pred, pair, self.pred_path, i)
+        state = frame_state(i, pair, lab0, lab1, self.model, prediction=prediction)
         with self._lock:
             self._cache[key] = state
             while len(self._cache) > CACHE_FRAMES:
@@ -369,7 +392,7 @@ class ViewerApp:
                 self.point_panel.content = "No point near the click."
                 return None
             self.selected = i
-            values = point_values(self.shown(), i)
+            values = point_values(self.shown(), i, self.tracks)
             if self.compare is not None:
                 values = {"shown": self.showing, **values, "B − A": float(self._delta[i])}
             self.point_panel.content = values_markdown(values)
@@ -414,6 +437,8 @@ class ViewerApp:
         self._stop.set()
         self._playing.clear()
         self._player.join(timeout=10)
+        if self._pred is not None:
+            self._pred.close()
         self.server.stop()
 
     def __enter__(self) -> ViewerApp:

@@ -69,6 +69,8 @@ def colour_options(state: FrameState) -> list[str]:
         out += ["GT instance", "GT dynamic", "confusion"]
     if state.prediction is not None:
         out += ["predicted label", "predicted instance"]
+        if state.prediction.track is not None:  # a prediction file with tracks (--pred)
+            out.append("predicted track")
         if state.epe is not None:
             out.append("EPE")
         if state.residual is not None:
@@ -102,6 +104,9 @@ def colours(state: FrameState, by: str) -> np.ndarray:
         return palette.instance_colours(state.prediction.label)
     if by == "predicted instance" and state.prediction is not None:
         return palette.instance_colours(state.prediction.instance)
+    if by == "predicted track" and state.prediction is not None:
+        if state.prediction.track is not None:  # the same colour for an object across frames
+            return palette.instance_colours(state.prediction.track)
     if by == "EPE" and state.epe is not None:
         return palette.epe_colours(state.epe)
     if by == RESIDUAL and state.residual is not None:

@@ -43,9 +43,12 @@ def nearest_to_ray(
     return best if angle[best] <= max_angle_rad else None
 
 
-def point_values(state: FrameState, i: int) -> dict[str, object]:
+def point_values(
+    state: FrameState, i: int, tracks: dict[int, dict] | None = None
+) -> dict[str, object]:
     """Everything known about point ``i`` of frame t, as name -> value (vectors as
-    3-tuples of floats; absent things are left out)."""
+    3-tuples of floats; absent things are left out). ``tracks``: the prediction file's
+    track summaries by id, for the point's track's frames and speed."""
     f0, lab = state.pair.frame0, state.labels
     p = f0.points[i].astype(np.float64)
     out: dict[str, object] = {
@@ -67,6 +70,14 @@ def point_values(state: FrameState, i: int) -> dict[str, object]:
         out["pred_score"] = float(state.prediction.score[i])
         out["pred_instance"] = int(state.prediction.instance[i])
         out["seen"] = bool(state.prediction.seen[i])
+        if state.prediction.track is not None:
+            k = int(state.prediction.track[i])
+            out["pred_track"] = k
+            t = (tracks or {}).get(k)
+            if t is not None:  # the whole track, from the prediction file
+                frames = t["frames"]
+                out["track_frames"] = f"{frames[0]}–{frames[-1]} ({len(frames)} frames)"
+                out["track_speed_mps"] = float(t["mean_speed_mps"])
     if state.has_ground_truth and f0.flow is not None and state.gt_dynamic is not None:
         out["gt_valid"] = bool(f0.valid_flow_mask()[i])
         out["gt_flow"] = _vec(f0.flow[i].astype(np.float64))
