@@ -381,10 +381,11 @@ def evaluate(
                 for k, v in accuracy(flow, f0.flow, m).items():
                     rep.accuracy_sums[k] = rep.accuracy_sums.get(k, 0.0) + v * n
                 rep.points += n
-            rep.seg.add(label[m], dynamic_objects(pair)[m], score[m])
+            objects = dynamic_objects(pair)[m]  # for the instances and their tracks
+            rep.seg.add(label[m], objects, score[m])
             track = read_tracks(f, f0.timestamp_ns, f0.num_points, pred_path, i)
             if track is not None:  # older files have none
-                rep.track_gt.append(dynamic_objects(pair)[m])
+                rep.track_gt.append(objects)
                 rep.track_pred.append(track[m])
     if rep.flow.frames == 0 and not rep.harm:
         if harm is None:
