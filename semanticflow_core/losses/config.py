@@ -45,6 +45,15 @@ class LossConfig(Config):
         "move at walking speed along one line over those frames join ψ as moving clusters "
         "(losses/slow_targets.py); the coarse stage holds a third of the walkers' points",
     )
+    slow_cluster_weight: float = param(
+        1.0,
+        "in the cluster loss, a walker's points (a cluster measured moving 0.06-0.5 m a "
+        "sweep over t-K ... t+K, or discovered so; needs cluster_target_frames) weigh this "
+        "many times another's: at 1 the pooled recipe does not learn them "
+        "(docs/experiments/2026-12-24-walker-weight.md)",
+        lo=0.0,
+        hi=100.0,
+    )
     bf: float = param(1.0, "weight of L_BF", lo=0.0, hi=100.0)
     rigid: float = param(1.0, "weight of L_Rigid", lo=0.0, hi=100.0)
     rigid_on_instances: bool = param(

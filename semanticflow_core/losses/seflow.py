@@ -86,15 +86,22 @@ def cluster_targets(
 
 
 def cluster_flow_loss(
-    flow: Tensor, target: Tensor, has_target: Tensor, cluster0: Tensor | None = None
+    flow: Tensor,
+    target: Tensor,
+    has_target: Tensor,
+    cluster0: Tensor | None = None,
+    weight: Tensor | None = None,
 ) -> LossTerm:
     """‖F − cluster target‖ averaged over the clustered points that have a target.
 
     With ``cluster0`` (balanced, beyond SeFlow) every cluster weighs the same instead of
     every point: each point's value is scaled by (points counted) / (clusters × points
     of its cluster), so the mean over the counted points is the mean over clusters of
-    each cluster's mean. A walker's 60 points then pull as hard as a close car's 1,000."""
+    each cluster's mean. A walker's 60 points then pull as hard as a close car's 1,000.
+    ``weight`` (N,) multiplies each point's value on top (``LossConfig.slow_cluster_weight``)."""
     per = torch.linalg.vector_norm(flow - target, dim=1)
+    if weight is not None:
+        per = per * weight
     if cluster0 is not None and bool(has_target.any()):
         ids, inverse, counts = torch.unique(
             cluster0[has_target], return_inverse=True, return_counts=True

@@ -128,12 +128,14 @@ def slow_cluster_targets(
     has: np.ndarray,
     others: list[OtherFrame],
     cfg: SlowTargetConfig = SlowTargetConfig(),
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """``target`` (N, 3) and ``has`` (N,) with each slow cluster's target replaced by its
-    multi-frame velocity (module doc), and how many clusters were replaced."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """``target`` (N, 3) with each slow cluster's target replaced by its multi-frame
+    velocity (module doc), and (N, 3) float64 that velocity on the replaced clusters'
+    points (0 elsewhere). A cluster must have a target on every point (``has``) to be
+    measured; ``has`` does not change."""
     target = np.array(target, np.float32)
     ego_flow = transform_points(ego_motion, pc0) - pc0
-    replaced = 0
+    velocity = np.zeros((len(pc0), 3))
     for c in np.unique(cluster0[cluster0 > 0]):
         sel = np.flatnonzero(cluster0 == c)
         if len(sel) < cfg.min_points or not has[sel].all():
@@ -146,8 +148,8 @@ def slow_cluster_targets(
         if v is None or np.linalg.norm(v) >= cfg.slow_m:
             continue
         target[sel] = transform_points(ego_motion, src + v) - src
-        replaced += 1
-    return target, has, replaced
+        velocity[sel] = v
+    return target, velocity
 
 
 @dataclass(frozen=True)
@@ -224,3 +226,12 @@ def discover_slow_movers(
         dyn[sel], clusters[sel], velocity[sel] = True, next_id, v
         next_id += 1
     return dyn, clusters, velocity
+
+
+def walking(velocity: np.ndarray, find: DiscoverConfig | None = None) -> np.ndarray:
+    """(N,) bool: the points whose measured velocity (:func:`slow_cluster_targets`,
+    :func:`discover_slow_movers`) is at least ``find.min_speed_m`` across the ground:
+    the walkers, whose cluster loss ``LossConfig.slow_cluster_weight`` weighs. A parked
+    object the fits measured still (v ≈ 0) is not one, nor a cluster never measured."""
+    speed = (find or DiscoverConfig()).min_speed_m
+    return np.linalg.norm(velocity[:, :2], axis=1) >= speed

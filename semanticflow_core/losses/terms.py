@@ -45,6 +45,9 @@ class LossInputs:
         cluster_target, cluster_has: SeFlow's cluster-flow targets (N, 3) and which points
             have one; they depend only on the fixed points, so the dataset makes them
             once per pair. None computes them here.
+        walker: (N,) bool the points of clusters measured at walking speed over ±K
+            frames (:func:`.slow_targets.walking`), which ``slow_cluster_weight`` weighs
+            in the cluster loss; None: no point is one.
     """
 
     pc0: Tensor
@@ -56,6 +59,7 @@ class LossInputs:
     smc: SmcGraph | None = None
     cluster_target: Tensor | None = None
     cluster_has: Tensor | None = None
+    walker: Tensor | None = None
 
     @property
     def foreground(self) -> Tensor:
@@ -85,8 +89,11 @@ def loss_terms(
         target, has = x.cluster_target, x.cluster_has
         if target is None or has is None:
             target, has = cluster_flow_targets(x, cfg)
+        weight = None
+        if cfg.slow_cluster_weight != 1.0 and x.walker is not None:
+            weight = torch.where(x.walker, cfg.slow_cluster_weight, 1.0).to(flow.dtype)
         out["cluster"] = cluster_flow_loss(
-            flow, target, has, x.cluster0 if cfg.cluster_balance else None
+            flow, target, has, x.cluster0 if cfg.cluster_balance else None, weight
         )
     if cfg.bf:
         out["bf"] = balanced_focal_loss(

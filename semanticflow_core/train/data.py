@@ -23,6 +23,7 @@ from ..losses.slow_targets import (
     discover_slow_movers,
     slow_cluster_targets,
     to_frame_t,
+    walking,
 )
 from ..losses.terms import LossInputs, cluster_flow_targets, smc_graph_for
 from ..model.network import ModelBatch
@@ -51,6 +52,7 @@ class TrainSample:
     ground_z: float = 0.0  # frame t+1's ground height (geometry.ground_height)
     teacher_flow: np.ndarray | None = None  # (N, 3) the teacher's flow (.teacher)
     teacher_moving: np.ndarray | None = None  # (N,) bool: beyond F_ego by teacher_moving_m
+    walker: np.ndarray | None = None  # (N,) bool: measured at walking speed (.slow_targets)
 
 
 def prepare_labels(
@@ -160,11 +162,12 @@ class TrainingPairs(torch.utils.data.Dataset):
         smc = smc_graph_for(pc0, loss) if loss.smc > 0 else None
         span = loss.cluster_target_frames
         others = self._other_frames(s, i, span) if span > 0 else []
+        found = np.zeros((len(pc0), 3))
         if loss.discover_slow_movers and others:  # walkers ψ missed join it (.slow_targets)
-            dyn0, cluster0, _ = discover_slow_movers(
+            dyn0, cluster0, found = discover_slow_movers(
                 pc0, dyn0, cluster0, others, self.cfg.coarse.cluster, ground_height(f0.points, g0)
             )
-        target = has = None
+        target = has = walker = None
         if loss.cluster > 0:
             t = torch.from_numpy
             ego_flow = (transform_points(ego, pc0) - pc0).astype(np.float32)
@@ -172,7 +175,8 @@ class TrainingPairs(torch.utils.data.Dataset):
             tt, th = cluster_flow_targets(x, loss)
             target, has = tt.numpy(), th.numpy()
             if others:
-                target, has, _ = slow_cluster_targets(pc0, ego, cluster0, target, has, others)
+                target, measured = slow_cluster_targets(pc0, ego, cluster0, target, has, others)
+                walker = walking(measured) | walking(found)
         teach = moving = None
         if self.cfg.teacher:
             teach, moving = self._teach(s, i, ego)
@@ -190,6 +194,7 @@ class TrainingPairs(torch.utils.data.Dataset):
             ground_z=ground_height(f1.points, g1),
             teacher_flow=teach,
             teacher_moving=moving,
+            walker=walker,
         )
 
     def _other_frames(self, s: int, i: int, span: int) -> list[OtherFrame]:
@@ -262,6 +267,7 @@ def pack(samples: list[TrainSample], device: torch.device | str = "cpu"):
                 s.smc,
                 None if s.cluster_target is None else t(s.cluster_target),
                 None if s.cluster_has is None else t(s.cluster_has, torch.bool),
+                None if s.walker is None else t(s.walker, torch.bool),
             )
         )
         offset += n

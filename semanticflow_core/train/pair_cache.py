@@ -34,7 +34,7 @@ from .workers import loader_options
 def cache_folder(run_dir: Path, cfg: TrainConfig, scenes) -> Path:
     """``RUN_DIR/pairs-<digest>`` for this config and these (open) scenes."""
     key = {
-        "format": 3,  # 2: samples carry ground_z; 3: teacher flow, slow movers
+        "format": 4,  # 2: samples carry ground_z; 3: teacher flow, slow movers; 4: walkers
         "data": cfg.data.to_dict(),
         "loss": cfg.loss.to_dict(),
         "coarse": cfg.coarse.to_dict(),

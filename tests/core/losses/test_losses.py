@@ -403,3 +403,46 @@ def test_balanced_cluster_loss_weighs_each_cluster_alike():
     balanced = cluster_flow_loss(flow, target, has, cluster)
     assert float(balanced.value) == pytest.approx(0.5)
     assert balanced.per_point.tolist()[:4] == pytest.approx([2.0, 0.0, 0.0, 0.0])
+
+
+def test_cluster_loss_point_weights_by_hand():
+    """Points 0-1 off by 0.2 m at weight 4, points 2-3 off by 1.0 m at weight 1, point 4
+    without a target: (4·0.2·2 + 1.0·2) / 4 unbalanced; balanced over clusters 3 and 4,
+    (0.8 + 1.0) / 2."""
+    target = torch.zeros(5, 3)
+    target[0:2, 1] = 0.2
+    target[2:4, 1] = 1.0
+    target[4, 1] = 9.0
+    has = torch.tensor([True] * 4 + [False])
+    cluster = torch.tensor([3, 3, 4, 4, 4])
+    w = torch.tensor([4.0, 4.0, 1.0, 1.0, 1.0])
+    flow = torch.zeros(5, 3)
+    assert float(cluster_flow_loss(flow, target, has, None, w).value) == pytest.approx(0.9)
+    balanced = cluster_flow_loss(flow, target, has, cluster, w)
+    assert float(balanced.value) == pytest.approx(0.9, rel=1e-5)
+    assert balanced.per_point.tolist()[:4] == pytest.approx([0.8, 0.8, 1.0, 1.0])
+
+
+def test_slow_cluster_weight_weighs_the_walkers_alone():
+    """A 20-point cluster off by 0.2 m everywhere, its first 10 points walkers: 0.2 at
+    weight 1 or without a walker mask, (10·5·0.2 + 10·0.2) / 20 = 0.6 at weight 5."""
+    from semanticflow_core.losses import LossConfig, LossInputs, loss_terms
+
+    pc0 = torch.rand(20, 3)
+    ego = torch.zeros(20, 3)
+    target = torch.zeros(20, 3)
+    target[:, 1] = 0.2
+    has = torch.ones(20, dtype=torch.bool)
+    cluster = torch.ones(20, dtype=torch.long)
+    walker = torch.arange(20) < 10
+    only = LossConfig(chamfer=0, dynamic_chamfer=0, static=0, bf=0, rigid=0, smc=0, dom=0)
+    five = LossConfig(**{**only.to_dict(), "slow_cluster_weight": 5.0})
+    flow, logits = torch.zeros(20, 3), torch.zeros(20, 4)
+
+    def cost(cfg, mask):
+        x = LossInputs(pc0, pc0.clone(), ego, has, has, cluster, None, target, has, mask)
+        return float(loss_terms(x, flow, logits, cfg)["cluster"].value)
+
+    assert cost(only, walker) == pytest.approx(0.2, rel=1e-5)
+    assert cost(five, None) == pytest.approx(0.2, rel=1e-5)
+    assert cost(five, walker) == pytest.approx(0.6, rel=1e-5)

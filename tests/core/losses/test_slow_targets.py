@@ -11,6 +11,7 @@ from semanticflow_core.losses.slow_targets import (
     cluster_velocity,
     slow_cluster_targets,
     to_frame_t,
+    walking,
 )
 from semanticflow_core.rigid import translation
 
@@ -92,8 +93,11 @@ def test_slow_clusters_get_the_slope_fast_large_ones_keep_their_fit():
         pk = _walker(rng, at=(-6.0, -3.0))
         ck = car + [1.5 * k, 0, 0]  # larger than max_points and fast: never measured
         others.append(OtherFrame(k, np.r_[w, pk, ck], np.ones(620, bool)))
-    out, has_out, replaced = slow_cluster_targets(pc0, ego, cluster0, target, has, others)
-    assert replaced == 2 and has_out.all()
+    out, velocity = slow_cluster_targets(pc0, ego, cluster0, target, has, others)
+    np.testing.assert_allclose(velocity[:60], np.tile(v, (60, 1)), atol=0.03)
+    assert np.abs(velocity[60:120]).max() < 0.03  # measured, and still
+    assert not velocity[120:].any()  # never measured
+    assert walking(velocity).tolist() == [True] * 60 + [False] * (len(pc0) - 60)
     want_walker = transform_points(ego, walker + v) - walker
     np.testing.assert_allclose(out[:60], want_walker, atol=0.03)
     np.testing.assert_allclose(out[60:120], ego_flow[60:120], atol=0.03)  # still: ego flow

@@ -4,11 +4,12 @@ the other frames land in t's coordinates, and discovery only adds to ψ."""
 import dataclasses
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 
 from semanticflow_core.data.scene import Scene
 from semanticflow_core.train.config import PRESETS
-from semanticflow_core.train.data import TrainingPairs, prepare_labels
+from semanticflow_core.train.data import TrainingPairs, pack, prepare_labels
 
 
 def test_other_frames_land_on_frame_t_and_discovery_only_adds(sim_scene, tmp_path):
@@ -36,4 +37,10 @@ def test_other_frames_land_on_frame_t_and_discovery_only_adds(sim_scene, tmp_pat
         sample = ds.compute(ds.index.index((0, 1)))
         psi = ds.labels[0].frame(1, f1.num_points).dufo[ds._keep(f1.points, ground)] > 0
         assert (sample.dyn0 >= psi).all()  # ψ is kept; discovery can only add to it
+        # walkers are measured clusters with targets, and reach the loss through pack
+        assert sample.walker.shape == (len(sample.pc0),)
+        assert (sample.cluster0[sample.walker] > 0).all()
+        assert sample.cluster_has[sample.walker].all()
+        _, (x,) = pack([sample])
+        assert torch.equal(x.walker, torch.from_numpy(sample.walker))
     assert len(ds._other_frames(0, 0, 2)) == 2  # frame 0 has only later frames
