@@ -7,7 +7,7 @@ DEV_STAMP := $(VENV)/.installed-dev
 # The CPU build of torch kept on these machines; an unpinned torch pulls a CUDA build.
 TORCH := torch==2.13.0
 
-.PHONY: demo test lint known-bugs mutation mutation-sample bench bench-learning sample-logs checkpoint checkpoint-sim checkpoint-distill checkpoint-varied checkpoint-mix table3 clean
+.PHONY: demo test lint known-bugs mutation mutation-sample bench bench-learning sample-logs checkpoint checkpoint-sim checkpoint-varied checkpoint-mix table3 clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -102,18 +102,26 @@ checkpoint-sim: $(STAMP)
 	$(BIN)/semanticflow select runs/tiny_shipped --val $(SELECT_DATA) \
 	  --out checkpoints/tiny_sim.pt --json runs/tiny_shipped/select.json
 
-# The shipped checkpoints/tiny.pt: tiny_sim.pt fine-tuned self-supervised on real sweeps
-# pooled with simulated ones (checkpoints/README.md): KITTI 00 frames 0-19 (20-29 are
-# held out for validation), converted and pseudo-labelled, beside the 64 default scenes
-# and 32 scenes of the real-looking street (simulate --street real, family 11000's
-# range), drawn 0.4 / 0.3 / 0.3 per step, 1200 steps at lr 1e-3 (checkpoints/tiny.json:
-# the cluster loss's rigid targets polished point-to-plane, slow movers found by the
-# ratio test over t ± 4 frames, a 35.2 m grid at inference), validated every 200 on 3
-# default scenes; the last checkpoint is exported. The AV2 pair of ../shared is the
+# The shipped checkpoints/tiny.pt, in two stages (checkpoints/README.md).
+# 1. checkpoints/tiny_teacher.pt (the shipped model until 2026-12-24): tiny_sim.pt
+# fine-tuned self-supervised on real sweeps pooled with simulated ones: KITTI 00 frames
+# 0-19 (20-29 are held out for validation), converted and pseudo-labelled, beside the 64
+# default scenes and 32 scenes of the real-looking street (simulate --street real, family
+# 11000's range), drawn 0.4 / 0.3 / 0.3 per step, 1200 steps at lr 1e-3
+# (checkpoints/tiny.json: rigid cluster targets polished point-to-plane, slow movers
+# found by the ratio test over t ± 4 frames, a 35.2 m grid at inference).
+# 2. checkpoints/tiny.pt: tiny_teacher.pt distilled from its own refined, gated flow
+# (train --teacher) on the same pooled data, with slow movers' targets over ±4 frames,
+# walkers ψ missed and balanced clusters: 1200 steps (checkpoints/tiny_distill.json,
+# runs/tiny_distill/), then 2400 more (checkpoints/tiny_distill_more.json); the last
+# checkpoint is exported (docs/experiments/2026-12-24-distillation.md).
+# Validated every 200/400 steps on 3 default scenes. The AV2 pair of ../shared is the
 # validation pair for moving objects and is never trained on (benchmarks/bench_real.py).
+# About 15 minutes for stage 1 and 45 for stage 2 on 2 CPU cores; resumable.
 KITTI_SEQ := ../shared/data/kitti/odometry/sequences/00
 STREET_DATA := runs/learning/train_real_11500_32x8
 REAL_KITTI := runs/real/train_kitti/kitti00_f00-19.h5
+POOLED := $(TRAIN_DATA) $(STREET_DATA) $(dir $(REAL_KITTI))
 checkpoint: $(STAMP)
 	[ -f checkpoints/tiny_sim.pt ] || $(MAKE) checkpoint-sim
 	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
@@ -121,36 +129,19 @@ checkpoint: $(STAMP)
 	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
 	mkdir -p $(dir $(REAL_KITTI))
 	[ -f $(REAL_KITTI) ] || $(BIN)/semanticflow convert kitti $(KITTI_SEQ) $(REAL_KITTI) --frames 0:20
-	if [ -f runs/tiny_street/last.pt ]; then R=--resume; fi; \
-	  $(BIN)/semanticflow train --config checkpoints/tiny.json \
-	  --data $(TRAIN_DATA) $(STREET_DATA) $(dir $(REAL_KITTI)) \
-	  --val $(VAL_DATA) --out runs/tiny_street $$R
-	$(BIN)/semanticflow export-checkpoint runs/tiny_street/last.pt checkpoints/tiny.pt
-
-# Not shipped (docs/experiments/2026-12-24-distillation.md): tiny.pt fine-tuned on the
-# same pooled data with its own refined, gated route as teacher (train --teacher), slow
-# movers' targets over ±4 frames, walkers ψ missed, balanced clusters
-# (checkpoints/tiny_distill.json, 1200 steps, runs/tiny_distill/), then 2400 more steps
-# (checkpoints/tiny_distill_more.json) into checkpoints/tiny_distill.pt: better than
-# tiny.pt on every simulated and AV2 moving-object figure and on KITTI's raw harm, a
-# step back behind --gate verified (0.87 % against 0.70 %). About 10 minutes of pair
-# caching, then 35 of training on 2 CPU cores. The teacher is checkpoints/tiny.pt.
-checkpoint-distill: $(STAMP)
-	$(BIN)/semanticflow simulate $(TRAIN_DATA) --scenes 64 --frames 8 --seed 11000
-	$(BIN)/semanticflow simulate $(STREET_DATA) --scenes 32 --frames 8 --seed 11500 --street real
-	$(BIN)/semanticflow simulate $(VAL_DATA) --scenes 3 --frames 8 --seed 12000
-	mkdir -p $(dir $(REAL_KITTI))
-	[ -f $(REAL_KITTI) ] || $(BIN)/semanticflow convert kitti $(KITTI_SEQ) $(REAL_KITTI) --frames 0:20
+	if [ -f runs/tiny_street/summary.json ]; then :; else \
+	  if [ -f runs/tiny_street/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --config checkpoints/tiny.json --data $(POOLED) \
+	  --val $(VAL_DATA) --out runs/tiny_street $$R; fi
+	$(BIN)/semanticflow export-checkpoint runs/tiny_street/last.pt checkpoints/tiny_teacher.pt
 	if [ -f runs/tiny_distill/summary.json ]; then :; else \
 	  if [ -f runs/tiny_distill/last.pt ]; then R=--resume; fi; \
-	  $(BIN)/semanticflow train --config checkpoints/tiny_distill.json \
-	  --data $(TRAIN_DATA) $(STREET_DATA) $(dir $(REAL_KITTI)) \
+	  $(BIN)/semanticflow train --config checkpoints/tiny_distill.json --data $(POOLED) \
 	  --val $(VAL_DATA) --out runs/tiny_distill $$R; fi
 	if [ -f runs/tiny_distill_more/last.pt ]; then R=--resume; fi; \
-	  $(BIN)/semanticflow train --config checkpoints/tiny_distill_more.json \
-	  --data $(TRAIN_DATA) $(STREET_DATA) $(dir $(REAL_KITTI)) \
+	  $(BIN)/semanticflow train --config checkpoints/tiny_distill_more.json --data $(POOLED) \
 	  --val $(VAL_DATA) --out runs/tiny_distill_more $$R
-	$(BIN)/semanticflow export-checkpoint runs/tiny_distill_more/last.pt checkpoints/tiny_distill.pt
+	$(BIN)/semanticflow export-checkpoint runs/tiny_distill_more/last.pt checkpoints/tiny.pt
 
 # The recipe of the shipped-model issue (docs/model.md, "The recipe"), into
 # checkpoints/tiny_varied.pt: 80 varied scenes of 6 frames (family 11000; sensors
