@@ -6,9 +6,11 @@ about 70 ms a pair (the KD-tree searches, the HDF5 reads), more than a tenth of 
 :func:`prepare_pairs` builds each once, before training, into one ``.npz`` per pair under
 ``RUN_DIR/pairs-<digest>/``, beside the run's labels; the training dataset then only
 reads them. The digest covers everything the cached values depend on (the crop, the loss
-parameters, the coarse config, supervised or not, and each scene's fingerprint), so a
-changed config or scene never reads a stale entry. Files are written atomically, and a
-run resumed after an interruption reuses every finished entry.
+parameters that shape targets and graphs, not the terms' weights, the coarse config,
+supervised or not, the teacher, and each scene's fingerprint), so a changed config or
+scene never reads a stale entry, and a run that only reweighs the terms reuses the cache.
+Files are written atomically, and a run resumed after an interruption reuses every
+finished entry.
 """
 
 from __future__ import annotations
@@ -30,13 +32,32 @@ from ..losses.neighbourhoods import SmcGraph
 from .config import TrainConfig
 from .workers import loader_options
 
+#: LossConfig fields only the training step reads: a run that changes them alone reuses
+#: another's cache. Every other field is in the key, so a field added later is too
+#: until it is listed here; ``cluster`` and ``smc`` count only as on or off.
+STEP_ONLY_LOSS_FIELDS = frozenset(
+    {
+        "chamfer", "dynamic_chamfer", "static", "bf", "rigid", "dom", "truncate_m",
+        "focal_alpha", "focal_gamma", "focal_beta", "dom_delta_m", "dom_points",
+        "rigid_on_instances", "rigid_link_m", "rigid_max_flow_diff_m", "cluster_balance",
+        "slow_cluster_weight",
+    }
+)  # fmt: skip
+
+
+def cached_loss_fields(loss) -> dict:
+    """The part of a LossConfig the cached values depend on (the cache key's ``loss``)."""
+    out = {k: v for k, v in loss.to_dict().items() if k not in STEP_ONLY_LOSS_FIELDS}
+    out["cluster"], out["smc"] = loss.cluster > 0, loss.smc > 0
+    return out
+
 
 def cache_folder(run_dir: Path, cfg: TrainConfig, scenes) -> Path:
     """``RUN_DIR/pairs-<digest>`` for this config and these (open) scenes."""
     key = {
         "format": 4,  # 2: samples carry ground_z; 3: teacher flow, slow movers; 4: walkers
         "data": cfg.data.to_dict(),
-        "loss": cfg.loss.to_dict(),
+        "loss": cached_loss_fields(cfg.loss),
         "coarse": cfg.coarse.to_dict(),
         "supervised": cfg.supervised,
         "teacher": [file_sha256(cfg.teacher), cfg.teacher_moving_m] if cfg.teacher else "",
