@@ -228,10 +228,9 @@ def discover_slow_movers(
     return dyn, clusters, velocity
 
 
-def walking(velocity: np.ndarray, find: DiscoverConfig | None = None) -> np.ndarray:
+def walking(velocity: np.ndarray, find: DiscoverConfig = DiscoverConfig()) -> np.ndarray:
     """(N,) bool: the points whose measured velocity (:func:`slow_cluster_targets`,
     :func:`discover_slow_movers`) is at least ``find.min_speed_m`` across the ground:
     the walkers, whose cluster loss ``LossConfig.slow_cluster_weight`` weighs. A parked
     object the fits measured still (v ≈ 0) is not one, nor a cluster never measured."""
-    speed = (find or DiscoverConfig()).min_speed_m
-    return np.linalg.norm(velocity[:, :2], axis=1) >= speed
+    return np.linalg.norm(velocity[:, :2], axis=1) >= find.min_speed_m

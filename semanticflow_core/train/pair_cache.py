@@ -28,6 +28,7 @@ import torch
 from ..atomic import atomic_path
 from ..coarse.labels_file import scene_fingerprint
 from ..data.scene import file_sha256
+from ..losses.config import LossConfig
 from ..losses.neighbourhoods import SmcGraph
 from .config import TrainConfig
 from .workers import loader_options
@@ -45,7 +46,7 @@ STEP_ONLY_LOSS_FIELDS = frozenset(
 )  # fmt: skip
 
 
-def cached_loss_fields(loss) -> dict:
+def cached_loss_fields(loss: LossConfig) -> dict:
     """The part of a LossConfig the cached values depend on (the cache key's ``loss``)."""
     out = {k: v for k, v in loss.to_dict().items() if k not in STEP_ONLY_LOSS_FIELDS}
     out["cluster"], out["smc"] = loss.cluster > 0, loss.smc > 0
