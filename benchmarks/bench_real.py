@@ -5,7 +5,8 @@ validation pair for moving objects, never trained on.
 
 KITTI: the harm scores of :mod:`semanticflow_core.eval.harm` per pair and pooled, for the
 network raw, gated (``infer --gate foreground`` and ``verified``), rigidly refined
-(``infer --refine rigid``) and ICP-Flow-style, against F_ego from KITTI's poses, with
+(``infer --refine rigid``), with the walkers measured over the frames around each pair
+(``infer --walkers``) and ICP-Flow-style, against F_ego from KITTI's poses, with
 the coarse ψ of the whole converted sequence (default CoarseConfig; ψ needs the frames
 around a pair, so every frame is labelled whatever ``--frames`` says). Target: on the
 held-out frames 20–29 (pairs 20..28), the share of the non-ground points outside ψ with
@@ -54,6 +55,7 @@ METHODS = {
     "semanticflow_gated": "SF gated",
     "semanticflow_verified": "SF verified",
     "semanticflow_rigid": "SF + rigid",
+    "semanticflow_walkers": "SF + walkers",
     "icpflow": "ICP-Flow",
 }
 
@@ -78,8 +80,14 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
     from semanticflow_core.eval.harm import HarmConfig, pair_harm, pool_harm
     from semanticflow_core.eval.motion import MotionConfig, pair_motion, pool_motion
     from semanticflow_core.model.gate import GateConfig
-    from semanticflow_core.model.infer import gated_flow, predict_pair, refined_flow
+    from semanticflow_core.model.infer import (
+        gated_flow,
+        predict_pair,
+        refined_flow,
+        scene_ego_motions,
+    )
     from semanticflow_core.model.refine import RefineConfig
+    from semanticflow_core.model.walkers import FrameWindow, WalkerConfig, add_walkers
 
     hcfg = HarmConfig()
     gate = GateConfig(mode="foreground")
@@ -90,6 +98,8 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
         with open_scene(path) as scene:
             pairs = parse_frames(frames, scene.num_pairs, "--frames")
             labels = list(label_scene(scene, CoarseConfig()))
+            window = FrameWindow(scene, scene_ego_motions(scene), cfg.inference_crop_m,
+                                 cfg.data.remove_ground, WalkerConfig().span)  # fmt: skip
             per: dict[str, list] = {m: [] for m in METHODS}
             mot: dict[str, list] = {m: [] for m in METHODS}
             for i in pairs:
@@ -98,11 +108,16 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
                 g0, g1 = labels[i].ground, labels[i + 1].ground
                 psi = labels[i].dufo
                 p = predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground)
+                walk = add_walkers(
+                    f0.points, p.flow, p.instance, p.seen, window.others(i), p.ego_motion,
+                    window.ground_z(i), cfg.coarse.cluster,
+                )  # fmt: skip
                 flows = {
                     "semanticflow": (p.flow, p.instance),
                     "semanticflow_gated": (gated_flow(pair, p, gate), p.instance),
                     "semanticflow_verified": (gated_flow(pair, p, verified), p.instance),
                     "semanticflow_rigid": (refined_flow(pair, p, RefineConfig()), p.instance),
+                    "semanticflow_walkers": (walk.flow, walk.instance),
                     "icpflow": (icp_flow(f0.points, f1.points, pair.ego_motion, g0, g1), None),
                 }
                 ego = pair.ego_flow()
@@ -166,7 +181,8 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
         f"(≤ {_pct(KITTI_TARGET)}: {'met' if sf <= KITTI_TARGET else 'MISSED'}); "
         f"SF gated {_pct(share['semanticflow_gated'])}, "
         f"SF verified {_pct(share['semanticflow_verified'])}, "
-        f"SF + rigid {_pct(share['semanticflow_rigid'])}, ICP-Flow {_pct(share['icpflow'])}"
+        f"SF + rigid {_pct(share['semanticflow_rigid'])}, "
+        f"SF + walkers {_pct(share['semanticflow_walkers'])}, ICP-Flow {_pct(share['icpflow'])}"
     )
 
 

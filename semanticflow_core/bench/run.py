@@ -4,7 +4,9 @@ with the run time per frame beside the accuracy.
 Flow methods: ``ego`` (ego motion only), ``nsfp``, ``icpflow``, ``semanticflow`` (needs a
 checkpoint), ``semanticflow_rigid`` (its flow refined per instance, ``infer --refine
 rigid``), ``semanticflow_gated`` (its residual kept on its foreground only, ``infer
---gate foreground``) and ``semanticflow_verified`` (``infer --gate verified``).
+--gate foreground``), ``semanticflow_verified`` (``infer --gate verified``) and
+``semanticflow_walkers`` (the walkers the network left still, measured over the scene's
+frames, ``infer --walkers``; also an instance method).
 Segmentation methods: ``coarse`` (the pseudo-labels' clusters), ``dbscan``,
 ``ward``, ``semanticflow`` (the mask head's foreground grouped by distance and flow,
 :mod:`..model.instances`) and ``semanticflow_argmax`` (the paper's l̂ = argmax m). Flow
@@ -45,6 +47,7 @@ MODEL_METHODS = (
     "semanticflow_rigid",
     "semanticflow_gated",
     "semanticflow_verified",
+    "semanticflow_walkers",
     "semanticflow_argmax",
 )
 
@@ -129,6 +132,13 @@ def run_bench(
             r.trackers = {}
             r.scenes_tracked += 1
         with Scene(path) as scene:
+            window = None
+            if "semanticflow_walkers" in methods:
+                from ..model.infer import scene_ego_motions
+                from ..model.walkers import FrameWindow, WalkerConfig
+
+                window = FrameWindow(scene, scene_ego_motions(scene), train_cfg.inference_crop_m,
+                                     train_cfg.data.remove_ground, WalkerConfig().span)  # fmt: skip
             coarse = None
             if "coarse" in methods:
                 t = time.perf_counter()
@@ -158,6 +168,7 @@ def run_bench(
                         nsfp,
                         coarse[i] if coarse else None,
                         device,
+                        (window, i),
                     )
                     r.seconds.append(per if m == "coarse" else time.perf_counter() - t)
                     if flow is not None and r.flow is not None and r.dynamic is not None:
@@ -191,8 +202,11 @@ def _ground(frame) -> np.ndarray:
     return frame.ground_mask if frame.ground_mask is not None else np.zeros(frame.num_points, bool)
 
 
-def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, device="cpu"):
-    """(flow or None, labels or None, label scores or None) of method ``m`` on ``pair``."""
+def _run(
+    m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, device="cpu", at=(None, 0)
+):
+    """(flow or None, labels or None, label scores or None) of method ``m`` on ``pair``;
+    ``at``: the scene's :class:`FrameWindow` and the pair's index (walkers)."""
     f0, f1 = pair.frame0, pair.frame1
     ground0, ground1 = grounds
     if m == "ego":
@@ -232,4 +246,13 @@ def _run(m: str, pair: FramePair, grounds, model, train_cfg, nsfp, coarse, devic
         return gated_flow(pair, p, GateConfig(mode=mode)), None, None
     if m == "semanticflow_argmax":
         return None, p.label, p.score
+    if m == "semanticflow_walkers":
+        from ..model.instances import instance_scores
+        from ..model.walkers import add_walkers
+
+        window, i = at
+        found = add_walkers(pair.frame0.points, p.flow, p.instance, p.seen, window.others(i),
+                            p.ego_motion, window.ground_z(i), train_cfg.coarse.cluster)  # fmt: skip
+        fg = p.fg_prob if p.fg_prob is not None else np.zeros(f0.num_points, np.float32)
+        return found.flow, found.instance, instance_scores(found.instance, fg)
     return p.flow, p.instance, p.instance_score

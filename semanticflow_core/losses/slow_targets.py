@@ -85,6 +85,25 @@ def to_frame_t(egos: list[np.ndarray], t: int, j: int) -> np.ndarray:
     return T
 
 
+def other_frames(
+    points: dict[int, np.ndarray],
+    egos: list[np.ndarray],
+    t: int,
+    dynamic: dict[int, np.ndarray] | None = None,
+) -> list[OtherFrame]:
+    """Frames j ≠ t of ``points`` (j -> their non-ground points, frame j's coordinates) as
+    the fits need them: in frame t's coordinates by the chained ``egos`` (:func:`to_frame_t`),
+    with ``dynamic`` (j -> ψ of those points; None: no point is dynamic, as at
+    inference)."""
+    out = []
+    for j, pts in sorted(points.items()):
+        if j == t:
+            continue
+        dyn = np.zeros(len(pts), bool) if dynamic is None else dynamic[j].astype(bool)
+        out.append(OtherFrame(j - t, transform_points(to_frame_t(egos, t, j), pts), dyn))
+    return out
+
+
 def cluster_velocity(
     src: np.ndarray, others: list[OtherFrame], v1: np.ndarray, cfg: SlowTargetConfig
 ) -> np.ndarray | None:

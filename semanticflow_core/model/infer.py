@@ -36,13 +36,14 @@ from ..data.frame import FramePair
 from ..data.scene import Scene, SceneWriter
 from ..data.validity import expand, with_validity
 from ..errors import InputError
-from ..geometry import ground_height, transform_points
+from ..geometry import ground_height, inv_se3, transform_points
 from ..trace import Trace
 from .gate import GateConfig, gate_keep, gated
 from .instances import instance_scores, split_instances
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
 from .tracks import FrameInstances, Tracker, TrackingConfig
+from .walkers import FrameWindow, WalkerConfig, add_walkers
 
 
 @dataclass(frozen=True)
@@ -174,6 +175,18 @@ def has_ego_motion(scene: Scene) -> bool:
     return poses or all(scene.has_key(i, "ego_motion") for i in range(scene.num_pairs))
 
 
+def scene_ego_motions(scene: Scene) -> list[np.ndarray | None]:
+    """Every pair's ego motion from the scene: stored, else from the poses, else None."""
+    poses = scene.poses()
+    out: list[np.ndarray | None] = []
+    for i in range(scene.num_pairs):
+        em = scene.ego_motion(i)
+        if em is None and poses is not None:
+            em = inv_se3(poses[i + 1]) @ poses[i]
+        out.append(em)
+    return out
+
+
 def coarse_ego_motions(
     scene: Scene, cfg: CoarseConfig, progress: Callable[[int, int], None] | None = None
 ) -> list[np.ndarray | None]:
@@ -199,16 +212,24 @@ def infer_scene(
     refine: RefineConfig | None = None,
     gate: GateConfig | None = None,
     tracking: TrackingConfig | None = None,
+    walkers: WalkerConfig | None = None,
 ) -> int:
     """Predict every pair of ``scene`` into ``out`` (atomically); returns frames written.
     Without poses, F_ego is the coarse stage's (``coarse``: the run's CoarseConfig).
     ``refine`` replaces each moving instance's flow by its rigid fit (:mod:`.refine`);
     ``gate`` then gives the ego flow to the points the network does not call moving
-    (:mod:`.gate`). Each point also gets a ``track`` id, its instance linked across the
-    frames by the written flow (:mod:`.tracks`), and the file the tracks' summaries
-    (attribute ``tracks``, JSON: frames, point counts, mean speed)."""
-    egos = None if has_ego_motion(scene) else coarse_ego_motions(scene, coarse or CoarseConfig())
+    (:mod:`.gate`). ``walkers`` then adds the slow movers the model left still, measured
+    over the frames around each pair (:mod:`.walkers`). Each point also gets a ``track``
+    id, its instance linked across the frames by the written flow (:mod:`.tracks`), and
+    the file the tracks' summaries (attribute ``tracks``, JSON: frames, point counts, mean
+    speed)."""
+    coarse = coarse or CoarseConfig()
+    egos = None if has_ego_motion(scene) else coarse_ego_motions(scene, coarse)
     tracker = Tracker(tracking or TrackingConfig())
+    window = None
+    if walkers is not None:
+        chain = egos if egos is not None else scene_ego_motions(scene)
+        window = FrameWindow(scene, chain, crop_m, remove_ground, walkers.span)
     with SceneWriter(out, attrs=attrs) as w:
         for i, pair in enumerate(scene.pairs()):
             em = None if egos is None else egos[i]
@@ -217,7 +238,16 @@ def infer_scene(
             if gate is not None and gate.mode != "off":
                 flow = gated_flow(pair, p, gate, flow)
             f0 = pair.frame0
-            track = tracker.step(FrameInstances(f0.points, flow, p.instance, p.ego_motion,
+            instance, instance_score = p.instance, p.instance_score
+            if walkers is not None and window is not None:
+                found = add_walkers(
+                    f0.points, flow, instance, p.seen, window.others(i), p.ego_motion,
+                    window.ground_z(i), coarse.cluster, walkers,
+                )  # fmt: skip
+                flow, instance = found.flow, found.instance
+                if found.mask.any() and p.fg_prob is not None:  # a walker's confidence: its p_fg
+                    instance_score = instance_scores(instance, p.fg_prob)
+            track = tracker.step(FrameInstances(f0.points, flow, instance, p.ego_motion,
                                                 pair.dt_s))  # fmt: skip
             valid = scene.point_valid(i)
             origin_flow = p.ego_motion[:3, 3].astype(np.float32)  # transform(T, 0) - 0
@@ -225,8 +255,8 @@ def infer_scene(
                 "flow": expand(flow, valid, origin_flow),
                 "label": expand(p.label, valid, 0),
                 "label_score": expand(p.score, valid, 1.0),  # as unseen points
-                "instance": expand(p.instance, valid, 0),
-                "instance_score": expand(p.instance_score, valid, 0.0),
+                "instance": expand(instance, valid, 0),
+                "instance_score": expand(instance_score, valid, 0.0),
                 "track": expand(track, valid, 0),
             }
             w.add_group(

@@ -21,8 +21,8 @@ from ..losses.neighbourhoods import SmcGraph
 from ..losses.slow_targets import (
     OtherFrame,
     discover_slow_movers,
+    other_frames,
     slow_cluster_targets,
-    to_frame_t,
     walking,
 )
 from ..losses.terms import LossInputs, cluster_flow_targets, smc_graph_for
@@ -211,15 +211,9 @@ class TrainingPairs(torch.utils.data.Dataset):
             if ego is None:
                 return []
             chain[m] = ego
-        out = []
-        for j in frames:
-            if j == i:
-                continue
-            keep = self._keep(frames[j].points, labs[j].ground)
-            to_i = to_frame_t(chain, i, j)
-            pts = transform_points(to_i, frames[j].points[keep])
-            out.append(OtherFrame(j - i, pts, labs[j].dufo[keep].astype(bool)))
-        return out
+        keep = {j: self._keep(frames[j].points, labs[j].ground) for j in frames}
+        points = {j: frames[j].points[keep[j]] for j in frames}
+        return other_frames(points, chain, i, {j: labs[j].dufo[keep[j]] for j in frames})
 
     def _teach(self, s: int, i: int, label_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The teacher's flow of pair ``i`` of scene ``s`` over all of frame t's points, and

@@ -103,6 +103,13 @@ def register(sub) -> None:
         "the ego flow "
         "(docs/model.md; default %(default)s)",
     )
+    i.add_argument(
+        "--walkers",
+        action="store_true",
+        help="give the slow movers the network leaves still (walking people) their motion "
+        "and an instance: person-sized clusters off its instances, fitted to the 4 frames "
+        'on each side (docs/model.md, "Walkers")',
+    )
     add_drop_invalid(i)
     i.set_defaults(func=infer, outputs=("out",))
 
@@ -253,9 +260,11 @@ def infer(args: argparse.Namespace) -> int:
     from semanticflow_core.model.infer import infer_scene
     from semanticflow_core.model.instances import InstanceConfig
     from semanticflow_core.model.refine import RefineConfig
+    from semanticflow_core.model.walkers import WalkerConfig
     from semanticflow_core.train.checkpoint import load_model
 
     model, cfg, state = load_model(args.checkpoint, args.device, preset=args.preset)
+    walkers = WalkerConfig() if args.walkers else None
     with open_scene(args.scene, args.drop_invalid) as scene:
         if scene.num_pairs == 0:
             raise InputError(args.scene, "the scene has only one frame; a pair needs two")
@@ -276,6 +285,7 @@ def infer(args: argparse.Namespace) -> int:
                     "kind": "semanticflow-predictions",
                     "refine": args.refine or "none",
                     "gate": args.gate,
+                    "walkers": json.dumps(walkers.to_dict()) if walkers else "off",
                     "instances": json.dumps(InstanceConfig().to_dict()),
                     "checkpoint_sha256": file_sha256(args.checkpoint)[:16],
                     **scene_marks(scene),
@@ -285,6 +295,7 @@ def infer(args: argparse.Namespace) -> int:
                 coarse=cfg.coarse,
                 refine=RefineConfig() if args.refine == "rigid" else None,
                 gate=GateConfig(mode=args.gate),
+                walkers=walkers,
             )
         finally:
             bar.close()
