@@ -1,10 +1,13 @@
-"""What tracks cost at inference: the tracker's step (model/tracks.py) against the
-network's forward pass on the same pairs, in the same run (target: ≤ 10 % more).
+"""What tracks and walkers cost at inference: the tracker's step (model/tracks.py, target
+≤ 10 % more) and ``infer --walkers`` (model/walkers.py: the frames around each pair read
+and brought into it, the still clusters fitted to them) against the network's forward
+pass on the same pairs, in the same run.
 
 Baseline: ``predict_pair`` of the shipped tiny.pt on each pair of a default simulated
 scene (8 frames, best of 3 per pair); then the tracker over the whole sequence (flow
-tracks, and the centroid baseline), best of 3. The ratio is the tracker's time over the
-forward pass's.
+tracks, and the centroid baseline), and the walkers of every pair with a fresh window
+(each frame read once, as ``infer`` reads them), best of 3. The ratio is each one's time
+over the forward pass's.
 
 Usage: python benchmarks/bench_tracks.py [--checkpoint checkpoints/tiny.pt]
 """
@@ -15,9 +18,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from semanticflow_core.data import open_scene
-from semanticflow_core.model.infer import predict_pair
+from semanticflow_core.model.infer import predict_pair, scene_ego_motions
 from semanticflow_core.model.tracks import FrameInstances, Tracker
+from semanticflow_core.model.walkers import FrameWindow, WalkerConfig, add_walkers
 from semanticflow_core.sim import SimConfig, simulate_scene
 from semanticflow_core.train.checkpoint import load_model
 
@@ -51,6 +57,18 @@ def main() -> None:
 
             flow_t = best_of(lambda: run(True), repeat=3)
             centroid_t = best_of(lambda: run(False), repeat=3)
+            found = [0]
+
+            def walkers() -> None:
+                win = FrameWindow(scene, scene_ego_motions(scene), cfg.inference_crop_m,
+                                  cfg.data.remove_ground, WalkerConfig().span)  # fmt: skip
+                found[0] = 0
+                for i, (p, q) in enumerate(zip(pairs, preds, strict=True)):
+                    w = add_walkers(p.frame0.points, q.flow, q.instance, q.seen, win.others(i),
+                                    q.ego_motion, win.ground_z(i), cfg.coarse.cluster)  # fmt: skip
+                    found[0] += len(np.unique(w.instance[w.mask]))
+
+            walk_t = best_of(walkers, repeat=3)
     n = len(pairs)
     points = sum(p.frame0.num_points for p in pairs) // n
     table(
@@ -60,6 +78,7 @@ def main() -> None:
             ["predict_pair (baseline)", 1e3 * forward / n, 1.0],
             ["tracker step, by the flow", 1e3 * flow_t / n, flow_t / forward],
             ["tracker step, centroids", 1e3 * centroid_t / n, centroid_t / forward],
+            [f"walkers ({found[0]} found)", 1e3 * walk_t / n, walk_t / forward],
         ],
     )
 

@@ -204,6 +204,36 @@ class DiscoverConfig(Config):
         lo=0.0,
         hi=10.0,
     )
+    slide_aspect: float = param(
+        0.0,
+        "a candidate this many times longer than wide across the ground (the RMS spreads "
+        "of its points) that moves along its long side is a surface sliding along itself "
+        "under ICP, not a walker (0 = off, as the training targets keep it; infer "
+        "--walkers uses 3: on 36 validation scenes it drops 15 of 25 false walkers and 1 "
+        "of 444 true ones)",
+        lo=0.0,
+        hi=100.0,
+    )
+    slide_cos: float = param(
+        0.8,
+        "with slide_aspect: 'along its long side' is |cos| of the motion and that side "
+        "at least this",
+        lo=0.0,
+        hi=1.0,
+    )
+
+
+def slides_along_itself(points: np.ndarray, v: np.ndarray, find: DiscoverConfig) -> bool:
+    """An elongated cluster (``find.slide_aspect``) whose velocity ``v`` runs along its
+    long horizontal side (``find.slide_cos``): what ICP makes of a wall or a kerb."""
+    if find.slide_aspect <= 0 or len(points) < 3:
+        return False
+    xy = points[:, :2] - points[:, :2].mean(0)
+    ev, vec = np.linalg.eigh(np.cov(xy.T))
+    aspect = float(np.sqrt(ev[1] / max(ev[0], 1e-12)))
+    speed = float(np.linalg.norm(v[:2]))
+    along = abs(float(vec[:, 1] @ v[:2])) / speed if speed > 0 else 0.0
+    return aspect > find.slide_aspect and along >= find.slide_cos
 
 
 def discover_slow_movers(
@@ -241,6 +271,8 @@ def discover_slow_movers(
             continue
         v = cluster_velocity(src, others, np.zeros(3), cfg)
         if v is None or not find.min_speed_m <= np.linalg.norm(v[:2]) < cfg.slow_m:
+            continue
+        if slides_along_itself(src, v, find):
             continue
         dyn[sel], clusters[sel], velocity[sel] = True, next_id, v
         next_id += 1

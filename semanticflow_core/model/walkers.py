@@ -15,11 +15,14 @@ sequence (``infer --walkers``):
 2. the points of t the network saw that lie on none of its instances are clustered (the
    coarse stage's clustering, from the checkpoint's config), and each person-sized
    cluster standing on the ground is fitted to every other frame
-   (:func:`..losses.slow_targets.discover_slow_movers`, with ``find``);
+   (:func:`..losses.slow_targets.discover_slow_movers`, with ``find``); an elongated one
+   moving along its long side is a wall or a kerb that ICP slid along itself, and is
+   left out;
 3. one that moves at walking speed or faster along one line becomes a moving instance,
    and its flow the translation by its velocity v: p + v, carried into t+1 by the ego
    motion. With ``level``, v is kept across the ground only: an upright body's fits slide
-   along its height (on the validation seeds ... ).
+   along its height (on the 84 validation pairs of family 12100 the normalised
+   PEDESTRIAN EPE is 0.42 with the fits' vertical motion kept, 0.32 without).
 
 Nothing the model made an instance changes, and the points it did not see (ground,
 beyond the crop) are never candidates.
@@ -54,8 +57,10 @@ class WalkerConfig(Config):
     span: int = param(4, "frames on each side of t the walkers are fitted to", lo=1, hi=32)
     find: DiscoverConfig = dataclasses.field(
         # at 15-30 m the lowest beam on a person is 0.5-0.7 m up (32 beams): the training
-        # targets' 0.5 m lost 43 of 246 walker-frames of the validation seeds
-        default_factory=lambda: DiscoverConfig(max_base_m=0.8),
+        # targets' 0.5 m lost 43 of 246 walker-frames of the validation seeds; the slide
+        # rule drops walls and kerbs ICP slid along themselves (docs/experiments/
+        # 2026-12-24-walkers-at-inference.md)
+        default_factory=lambda: DiscoverConfig(max_base_m=0.8, slide_aspect=3.0),
         metadata={"doc": "which clusters are candidates, and the least walking speed"},
     )
     level: bool = param(

@@ -142,3 +142,18 @@ def test_a_walker_psi_missed_is_discovered_and_still_objects_are_not():
     assert d[:60].all()
     np.testing.assert_array_equal(dyn[420:], dyn0[420:])  # ψ's own cluster is kept as it was
     np.testing.assert_array_equal(clusters[420:], cluster0[420:])
+
+
+def test_a_wall_sliding_along_itself_is_no_walker_though_a_person_is():
+    from semanticflow_core.losses.slow_targets import DiscoverConfig, slides_along_itself
+
+    rng = np.random.default_rng(4)
+    wall = np.c_[rng.uniform(0, 1.1, 60), rng.uniform(0, 0.2, 60), rng.uniform(0, 1.5, 60)]
+    along, across = np.array([0.2, 0.0, 0.0]), np.array([0.0, 0.2, 0.0])
+    find = DiscoverConfig(slide_aspect=3.0)
+    assert slides_along_itself(wall, along, find)  # 1.1 m by 0.2 m, moving along x
+    assert not slides_along_itself(wall, across, find)  # moving off itself: measured
+    diag = np.array([0.14, 0.14, 0.0])  # 45° off its long side: |cos| 0.71 < 0.8
+    assert not slides_along_itself(wall, diag, find)
+    assert not slides_along_itself(_walker(rng), along, find)  # round: a person
+    assert not slides_along_itself(wall, along, DiscoverConfig())  # off by default

@@ -92,8 +92,9 @@ def _sequence(path, frames=9):
             flow[:80] += V
             ids = np.r_[np.ones(80), np.zeros(len(pts) - 80)].astype(np.int32)
             cat = np.where(ids > 0, INDEX["PEDESTRIAN"], 0).astype(np.uint8)
+            valid = np.ones(len(pts), bool)
             w.add(Frame(pts, 100_000_000 * i, pose=pose, ground_mask=ground, flow=flow,
-                        flow_valid=np.ones(len(pts), bool), category=cat, instance_id=ids))  # fmt: skip
+                        flow_valid=valid, category=cat, instance_id=ids))  # fmt: skip
     return path
 
 
