@@ -150,10 +150,15 @@ def predict_pair(
 
 
 def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarray:
-    """``p``'s flow with its moving instances fitted rigidly to frame t+1."""
+    """``p``'s flow with its moving instances fitted rigidly to frame t+1, and the ego flow
+    on the foreground the instance cut found standing still (``p.cut``, :mod:`.split`):
+    t+1 already fitted those, to no motion."""
     pc0 = pair.frame0.points
     ego = transform_points(p.ego_motion, pc0) - pc0
-    return refine_rigid(pc0, pair.frame1.points, p.flow, p.instance, ego, p.seen1, cfg).flow
+    flow = refine_rigid(pc0, pair.frame1.points, p.flow, p.instance, ego, p.seen1, cfg).flow
+    if p.cut is not None:
+        flow = np.where(p.cut[:, None], ego, flow).astype(flow.dtype)
+    return flow
 
 
 def gated_flow(pair: FramePair, p: Prediction, cfg: GateConfig, flow=None) -> np.ndarray:

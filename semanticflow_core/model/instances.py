@@ -89,6 +89,12 @@ class InstanceConfig(Config):
         lo=0.0,
         hi=1.0,
     )
+    split_still: bool = param(
+        True,
+        "split: an instance with static seeds and no moving one is cut too (the cubes the "
+        "static seeds reach leave the foreground), the static seeds grouped across "
+        "instances",
+    )
     split_min_points: int = param(
         45,
         "split: evidence cubes that make a seed hold at least this many points (the "

@@ -23,8 +23,14 @@ instance with a moving seed and static seeds holding at least ``split_min_share`
 points is cut: each other cube goes with the seed nearest along a path of cubes linked
 within ``split_link_m`` (over the object's surface, not across the gap between two
 objects; cubes no seed reaches stay), and the static side leaves the foreground, since it
-is not a moving instance; what stays is grouped again. An instance with no moving seed is
-left whole: whether it moves at all is the gate's question (:mod:`.gate`).
+is not a moving instance; what stays is grouped again. With ``split_still`` (the default)
+an instance with static seeds and no moving one is cut the same way, every cube its
+static seeds reach leaving the foreground, and the static seeds are grouped across
+instances: the far end of a parked car that the network gave less of the mover's motion
+is an instance of its own, whose 33 points of static evidence make no seed alone
+(``split_min_points`` 45) but do with the rest of that car's (the passing-car scene of
+``tests/core/model/test_split.py``). Without it, such an instance is left whole for the
+gate (:mod:`.gate`) to judge.
 """
 
 from __future__ import annotations
@@ -75,16 +81,25 @@ def static_cut(
     owner = np.zeros(n, np.int64)
     owner[cube] = instance[on]
     size_of = np.bincount(cube, minlength=n)
+    strict_all = None
+    if cfg.split_still and (seed == -1).any():  # static seeds grouped across instances
+        near = _nearest_turned(points[on], flow[on], ego_flow[on], tree)
+        strict_all = _seeds(points, on, cube, _cube_median(near, cube, n) - still, cfg)
     for k in np.unique(instance[on]):
         mine = np.flatnonzero(owner == k)
-        if not (seed[mine] == -1).any() or not (seed[mine] == 1).any():
+        if not (seed[mine] == -1).any():
             continue
-        rows = np.flatnonzero(np.isin(cube, mine))
-        near = _nearest_turned(points[on[rows]], flow[on[rows]], ego_flow[on[rows]], tree)
-        d_near = np.zeros(len(on))
-        d_near[rows] = near
+        if not (seed[mine] == 1).any() and not cfg.split_still:
+            continue
         robust = np.where(seed == -1, 0, seed)
-        strict = _seeds(points, on, cube, _cube_median(d_near, cube, n) - still, cfg, mine)
+        if strict_all is not None:
+            strict = strict_all
+        else:
+            rows = np.flatnonzero(np.isin(cube, mine))
+            near = _nearest_turned(points[on[rows]], flow[on[rows]], ego_flow[on[rows]], tree)
+            d_near = np.zeros(len(on))
+            d_near[rows] = near
+            strict = _seeds(points, on, cube, _cube_median(d_near, cube, n) - still, cfg, mine)
         robust[strict == -1] = -1
         if size_of[mine[robust[mine] == -1]].sum() < cfg.split_min_share * size_of[mine].sum():
             continue  # a few low cubes of a long car, not a car parked beside it

@@ -127,16 +127,43 @@ def test_the_shipped_model_gives_the_passing_car_its_own_instance(passing):
 
 
 @pytest.mark.skipif(not CHECKPOINT.exists(), reason="no shipped checkpoints/tiny.pt")
-@pytest.mark.xfail(
-    strict=True,
-    reason="known: the distilled tiny.pt (2026-12-24) smears more of the mover's motion "
-    "onto the parked car (median 0.97 m in pair 1, tiny_teacher.pt 0.69 m); the cut "
-    "takes 68 % of it and 81 of its 347 points, which t+1 does not show still, become "
-    "an instance of their own (checkpoints/README.md)",
-)
 def test_the_shipped_model_calls_no_part_of_the_parked_car_moving(passing):
+    """The distilled tiny.pt smears more of the mover's motion onto the parked car than
+    tiny_teacher.pt did (median 0.97 m in pair 1): its far end, given 0.01-0.5 m, is an
+    instance of its own (81 of 347 points) with 33 points of static evidence, under a
+    seed's 45 alone; grouped with the cut part's evidence across instances
+    (``split_still``) it is cut too. Refined, the cut points get the ego flow."""
+    from semanticflow_core.model.infer import refined_flow
+    from semanticflow_core.model.refine import RefineConfig
+
+    scene = open_scene(passing)
     for i, p, _, _, parked in _shipped_on_passing(passing):
         assert not (p.instance[parked] > 0).any(), i
+        ego = scene.pair(i).ego_flow()
+        refined = refined_flow(scene.pair(i), p, RefineConfig())
+        np.testing.assert_allclose(refined[p.cut], ego[p.cut], atol=1e-6)
+
+
+def test_an_instance_t1_shows_still_is_cut_though_nothing_in_it_moves():
+    """A parked car's side and rear given 0.8 m along its length: the side slides along
+    itself (no evidence), the rear lands 0.6-0.8 m off t+1 where standing still fits it.
+    No cube moves, so without ``split_still`` the instance stays for the gate to judge;
+    with it, the cubes its static seeds reach along the surface leave the foreground: all
+    but the corner's, whose centres lie 0.62 m from the nearest seeds' (over the 0.6 m
+    surface link)."""
+    pc0 = _box_faces(0.0)
+    pc1 = _box_faces(0.0) + np.float32([0.0, 0.0, 0.01])
+    flow = np.tile(np.float32([0.8, 0.0, 0.0]), (len(pc0), 1))
+    ego = np.zeros_like(flow)
+    one = np.ones(len(pc0), np.int32)
+    on = static_cut(pc0, flow, ego, pc1, one, InstanceConfig())
+    assert on.mean() > 0.8
+    assert (pc0[~on][:, :2] < 0.5).all()  # the corner cubes only
+    off = static_cut(pc0, flow, ego, pc1, one, InstanceConfig(split_still=False))
+    assert not off.any()
+    # a mover given its true motion holds no static evidence, with or without
+    moved = _box_faces(0.8) + np.float32([0.0, 0.0, 0.01])
+    assert not static_cut(pc0, flow, ego, moved, one, InstanceConfig()).any()
 
 
 def test_cubes_go_with_the_seed_nearest_along_the_surface():
