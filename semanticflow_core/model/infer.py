@@ -37,8 +37,10 @@ from ..data.scene import Scene, SceneWriter
 from ..data.validity import expand, with_validity
 from ..errors import InputError
 from ..geometry import ground_height, inv_se3, transform_points
+from ..grouping import group_instances
 from ..trace import Trace
 from .gate import GateConfig, gate_keep, gated
+from .instances import InstanceConfig as ICfg
 from .instances import instance_scores, split_instances
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
@@ -150,15 +152,19 @@ def predict_pair(
 
 
 def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarray:
-    """``p``'s flow with its moving instances fitted rigidly to frame t+1, and the ego flow
-    on the foreground the instance cut found standing still (``p.cut``, :mod:`.split`):
-    t+1 already fitted those, to no motion."""
+    """``p``'s flow with its moving instances fitted rigidly to frame t+1, and so each
+    piece of the foreground the instance cut took off (``p.cut``, :mod:`.split`): t+1
+    shows it standing still, which its fit finds, or the cut was wrong, and its fit
+    finds the motion."""
     pc0 = pair.frame0.points
     ego = transform_points(p.ego_motion, pc0) - pc0
-    flow = refine_rigid(pc0, pair.frame1.points, p.flow, p.instance, ego, p.seen1, cfg).flow
-    if p.cut is not None:
-        flow = np.where(p.cut[:, None], ego, flow).astype(flow.dtype)
-    return flow
+    label = p.instance
+    if p.cut is not None and p.cut.any():
+        ids = ICfg()
+        pieces = group_instances(pc0, p.flow, p.cut, ids.link_m, ids.max_speed_diff_mps *
+                                 pair.dt_s, ids.min_points, ids.cell_m)  # fmt: skip
+        label = np.where(pieces > 0, pieces + int(label.max()), label)
+    return refine_rigid(pc0, pair.frame1.points, p.flow, label, ego, p.seen1, cfg).flow
 
 
 def gated_flow(pair: FramePair, p: Prediction, cfg: GateConfig, flow=None) -> np.ndarray:

@@ -132,7 +132,8 @@ def test_the_shipped_model_calls_no_part_of_the_parked_car_moving(passing):
     tiny_teacher.pt did (median 0.97 m in pair 1): its far end, given 0.01-0.5 m, is an
     instance of its own (81 of 347 points) with 33 points of static evidence, under a
     seed's 45 alone; grouped with the cut part's evidence across instances
-    (``split_still``) it is cut too. Refined, the cut points get the ego flow."""
+    (``split_still``) it is cut too. Refined, the cut piece is fitted on its own, and its
+    fit stands it still (the network gave it 0.97 m)."""
     from semanticflow_core.model.infer import refined_flow
     from semanticflow_core.model.refine import RefineConfig
 
@@ -141,7 +142,8 @@ def test_the_shipped_model_calls_no_part_of_the_parked_car_moving(passing):
         assert not (p.instance[parked] > 0).any(), i
         ego = scene.pair(i).ego_flow()
         refined = refined_flow(scene.pair(i), p, RefineConfig())
-        np.testing.assert_allclose(refined[p.cut], ego[p.cut], atol=1e-6)
+        assert np.median(np.linalg.norm(p.flow - ego, axis=1)[p.cut]) > 0.5, i
+        assert np.median(np.linalg.norm(refined - ego, axis=1)[p.cut]) < 0.1, i
 
 
 def test_an_instance_t1_shows_still_is_cut_though_nothing_in_it_moves():
