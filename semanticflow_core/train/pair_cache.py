@@ -56,7 +56,9 @@ def cached_loss_fields(loss: LossConfig) -> dict:
 def cache_folder(run_dir: Path, cfg: TrainConfig, scenes) -> Path:
     """``RUN_DIR/pairs-<digest>`` for this config and these (open) scenes."""
     key = {
-        "format": 4,  # 2: samples carry ground_z; 3: teacher flow, slow movers; 4: walkers
+        # 2: samples carry ground_z; 3: teacher flow, slow movers; 4: walkers; 5: the
+        # teacher route cuts instances t+1 shows still (split_still) and refits the pieces
+        "format": 5,
         "data": cfg.data.to_dict(),
         "loss": cached_loss_fields(cfg.loss),
         "coarse": cfg.coarse.to_dict(),
