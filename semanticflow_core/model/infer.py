@@ -40,8 +40,7 @@ from ..geometry import ground_height, inv_se3, transform_points
 from ..grouping import group_instances
 from ..trace import Trace
 from .gate import GateConfig, gate_keep, gated
-from .instances import InstanceConfig as ICfg
-from .instances import instance_scores, split_instances
+from .instances import InstanceConfig, instance_scores, split_instances
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
 from .tracks import FrameInstances, Tracker, TrackingConfig
@@ -160,7 +159,7 @@ def refined_flow(pair: FramePair, p: Prediction, cfg: RefineConfig) -> np.ndarra
     ego = transform_points(p.ego_motion, pc0) - pc0
     label = p.instance
     if p.cut is not None and p.cut.any():
-        ids = ICfg()
+        ids = InstanceConfig()  # the pieces are grouped as predict_pair's instances are
         pieces = group_instances(pc0, p.flow, p.cut, ids.link_m, ids.max_speed_diff_mps *
                                  pair.dt_s, ids.min_points, ids.cell_m)  # fmt: skip
         label = np.where(pieces > 0, pieces + int(label.max()), label)
