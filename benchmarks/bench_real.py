@@ -80,14 +80,9 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
     from semanticflow_core.eval.harm import HarmConfig, pair_harm, pool_harm
     from semanticflow_core.eval.motion import MotionConfig, pair_motion, pool_motion
     from semanticflow_core.model.gate import GateConfig
-    from semanticflow_core.model.infer import (
-        gated_flow,
-        predict_pair,
-        refined_flow,
-        scene_ego_motions,
-    )
+    from semanticflow_core.model.infer import gated_flow, predict_pair, refined_flow
     from semanticflow_core.model.refine import RefineConfig
-    from semanticflow_core.model.walkers import FrameWindow, WalkerConfig, add_walkers
+    from semanticflow_core.model.walkers import FrameWindow
 
     hcfg = HarmConfig()
     gate = GateConfig(mode="foreground")
@@ -98,8 +93,8 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
         with open_scene(path) as scene:
             pairs = parse_frames(frames, scene.num_pairs, "--frames")
             labels = list(label_scene(scene, CoarseConfig()))
-            window = FrameWindow(scene, scene_ego_motions(scene), cfg.inference_crop_m,
-                                 cfg.data.remove_ground, WalkerConfig().span)  # fmt: skip
+            window = FrameWindow(scene, cfg.inference_crop_m, cfg.data.remove_ground,
+                                 cfg.coarse.cluster)  # fmt: skip
             per: dict[str, list] = {m: [] for m in METHODS}
             mot: dict[str, list] = {m: [] for m in METHODS}
             for i in pairs:
@@ -108,10 +103,7 @@ def kitti(seq: Path, frames: str | None, model, cfg, name: str) -> None:
                 g0, g1 = labels[i].ground, labels[i + 1].ground
                 psi = labels[i].dufo
                 p = predict_pair(model, pair, cfg.inference_crop_m, cfg.data.remove_ground)
-                walk = add_walkers(
-                    f0.points, p.flow, p.instance, p.seen, window.others(i), p.ego_motion,
-                    window.ground_z(i), cfg.coarse.cluster,
-                )  # fmt: skip
+                walk = window.walkers(i, f0.points, p.flow, p.instance, p.seen, p.ego_motion)
                 flows = {
                     "semanticflow": (p.flow, p.instance),
                     "semanticflow_gated": (gated_flow(pair, p, gate), p.instance),

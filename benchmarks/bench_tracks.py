@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from semanticflow_core.data import open_scene
-from semanticflow_core.model.infer import predict_pair, scene_ego_motions
+from semanticflow_core.model.infer import predict_pair
 from semanticflow_core.model.tracks import FrameInstances, Tracker
-from semanticflow_core.model.walkers import FrameWindow, WalkerConfig, add_walkers
+from semanticflow_core.model.walkers import FrameWindow
 from semanticflow_core.sim import SimConfig, simulate_scene
 from semanticflow_core.train.checkpoint import load_model
 
@@ -60,12 +60,11 @@ def main() -> None:
             found = [0]
 
             def walkers() -> None:
-                win = FrameWindow(scene, scene_ego_motions(scene), cfg.inference_crop_m,
-                                  cfg.data.remove_ground, WalkerConfig().span)  # fmt: skip
+                win = FrameWindow(scene, cfg.inference_crop_m, cfg.data.remove_ground,
+                                  cfg.coarse.cluster)  # fmt: skip
                 found[0] = 0
                 for i, (p, q) in enumerate(zip(pairs, preds, strict=True)):
-                    w = add_walkers(p.frame0.points, q.flow, q.instance, q.seen, win.others(i),
-                                    q.ego_motion, win.ground_z(i), cfg.coarse.cluster)  # fmt: skip
+                    w = win.walkers(i, p.frame0.points, q.flow, q.instance, q.seen, q.ego_motion)
                     found[0] += len(np.unique(w.instance[w.mask]))
 
             walk_t = best_of(walkers, repeat=3)

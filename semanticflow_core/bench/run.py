@@ -134,11 +134,11 @@ def run_bench(
         with Scene(path) as scene:
             window = None
             if "semanticflow_walkers" in methods:
-                from ..model.infer import scene_ego_motions
-                from ..model.walkers import FrameWindow, WalkerConfig
+                from ..model.walkers import FrameWindow
 
-                window = FrameWindow(scene, scene_ego_motions(scene), train_cfg.inference_crop_m,
-                                     train_cfg.data.remove_ground, WalkerConfig().span)  # fmt: skip
+                tc = train_cfg
+                window = FrameWindow(scene, tc.inference_crop_m, tc.data.remove_ground,
+                                     tc.coarse.cluster)  # fmt: skip
             coarse = None
             if "coarse" in methods:
                 t = time.perf_counter()
@@ -248,11 +248,9 @@ def _run(
         return None, p.label, p.score
     if m == "semanticflow_walkers":
         from ..model.instances import instance_scores
-        from ..model.walkers import add_walkers
 
         window, i = at
-        found = add_walkers(pair.frame0.points, p.flow, p.instance, p.seen, window.others(i),
-                            p.ego_motion, window.ground_z(i), train_cfg.coarse.cluster)  # fmt: skip
+        found = window.walkers(i, f0.points, p.flow, p.instance, p.seen, p.ego_motion)
         fg = p.fg_prob if p.fg_prob is not None else np.zeros(f0.num_points, np.float32)
         return found.flow, found.instance, instance_scores(found.instance, fg)
     return p.flow, p.instance, p.instance_score

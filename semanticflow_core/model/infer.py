@@ -36,7 +36,7 @@ from ..data.frame import FramePair
 from ..data.scene import Scene, SceneWriter
 from ..data.validity import expand, with_validity
 from ..errors import InputError
-from ..geometry import ground_height, inv_se3, transform_points
+from ..geometry import ground_height, transform_points
 from ..grouping import group_instances
 from ..trace import Trace
 from .gate import GateConfig, gate_keep, gated
@@ -44,7 +44,7 @@ from .instances import InstanceConfig, instance_scores, split_instances
 from .network import ModelBatch, ModelOutput, SemanticFlowNet
 from .refine import RefineConfig, refine_rigid
 from .tracks import FrameInstances, Tracker, TrackingConfig
-from .walkers import FrameWindow, WalkerConfig, add_walkers
+from .walkers import FrameWindow, WalkerConfig
 
 
 @dataclass(frozen=True)
@@ -185,18 +185,6 @@ def has_ego_motion(scene: Scene) -> bool:
     return poses or all(scene.has_key(i, "ego_motion") for i in range(scene.num_pairs))
 
 
-def scene_ego_motions(scene: Scene) -> list[np.ndarray | None]:
-    """Every pair's ego motion from the scene: stored, else from the poses, else None."""
-    poses = scene.poses()
-    out: list[np.ndarray | None] = []
-    for i in range(scene.num_pairs):
-        em = scene.ego_motion(i)
-        if em is None and poses is not None:
-            em = inv_se3(poses[i + 1]) @ poses[i]
-        out.append(em)
-    return out
-
-
 def coarse_ego_motions(
     scene: Scene, cfg: CoarseConfig, progress: Callable[[int, int], None] | None = None
 ) -> list[np.ndarray | None]:
@@ -238,8 +226,7 @@ def infer_scene(
     tracker = Tracker(tracking or TrackingConfig())
     window = None
     if walkers is not None:
-        chain = egos if egos is not None else scene_ego_motions(scene)
-        window = FrameWindow(scene, chain, crop_m, remove_ground, walkers.span)
+        window = FrameWindow(scene, crop_m, remove_ground, coarse.cluster, walkers, egos)
     with SceneWriter(out, attrs=attrs) as w:
         for i, pair in enumerate(scene.pairs()):
             em = None if egos is None else egos[i]
@@ -249,11 +236,8 @@ def infer_scene(
                 flow = gated_flow(pair, p, gate, flow)
             f0 = pair.frame0
             instance, instance_score = p.instance, p.instance_score
-            if walkers is not None and window is not None:
-                found = add_walkers(
-                    f0.points, flow, instance, p.seen, window.others(i), p.ego_motion,
-                    window.ground_z(i), coarse.cluster, walkers,
-                )  # fmt: skip
+            if window is not None:
+                found = window.walkers(i, f0.points, flow, instance, p.seen, p.ego_motion)
                 flow, instance = found.flow, found.instance
                 if found.mask.any() and p.fg_prob is not None:  # a walker's confidence: its p_fg
                     instance_score = instance_scores(instance, p.fg_prob)

@@ -40,7 +40,7 @@ from ..coarse.config import ClusterConfig, GroundConfig
 from ..coarse.ground import ground_mask
 from ..config import Config, param
 from ..data.scene import Scene
-from ..geometry import ground_height, transform_points
+from ..geometry import ground_height, inv_se3, transform_points
 from ..losses.slow_targets import (
     DiscoverConfig,
     OtherFrame,
@@ -121,25 +121,56 @@ def add_walkers(
     )
 
 
+def scene_ego_motions(scene: Scene) -> list[np.ndarray | None]:
+    """Every pair's ego motion from the scene: stored, else from the poses, else None."""
+    poses = scene.poses()
+    out: list[np.ndarray | None] = []
+    for i in range(scene.num_pairs):
+        em = scene.ego_motion(i)
+        if em is None and poses is not None:
+            em = inv_se3(poses[i + 1]) @ poses[i]
+        out.append(em)
+    return out
+
+
 class FrameWindow:
-    """The frames around t as :func:`add_walkers` needs them while a pass walks a scene
-    forward: each frame read once, its ground found once (as ``predict_pair`` finds it),
-    and only the points the network sees kept (non-ground when it removes the ground,
-    within the crop). ``egos[m]`` takes frame m's coordinates into frame m+1's."""
+    """A scene's walkers, pair by pair, while a pass walks it forward (:meth:`walkers`):
+    the frames around t, each read once, its ground found once (as ``predict_pair`` finds
+    it), and only the points the network sees kept (non-ground when it removes the
+    ground, within the crop). ``egos[m]`` takes frame m's coordinates into frame m+1's
+    (default: the scene's own, :func:`scene_ego_motions`); ``cluster`` is the coarse
+    stage's clustering (the checkpoint's)."""
 
     def __init__(
         self,
         scene: Scene,
-        egos: list[np.ndarray | None],
         crop_m: float,
         remove_ground: bool,
-        span: int,
+        cluster: ClusterConfig,
+        cfg: WalkerConfig = WalkerConfig(),
+        egos: list[np.ndarray | None] | None = None,
         ground_cfg: GroundConfig | None = None,
     ):
-        self.scene, self.egos, self.span = scene, egos, span
+        self.scene, self.cfg, self.cluster = scene, cfg, cluster
+        self.egos = scene_ego_motions(scene) if egos is None else egos
+        self.span = cfg.span
         self.crop_m, self.remove_ground = crop_m, remove_ground
         self.ground_cfg = ground_cfg or GroundConfig()
         self._seen: dict[int, tuple[np.ndarray, float]] = {}
+
+    def walkers(
+        self,
+        t: int,
+        points: np.ndarray,
+        flow: np.ndarray,
+        instance: np.ndarray,
+        seen: np.ndarray,
+        ego_motion: np.ndarray,
+    ) -> Walkers:
+        """Pair t's prediction (frame t's ``points``, ``flow``, ``instance``, the points the
+        network ``seen``) with its walkers (:func:`add_walkers`)."""
+        return add_walkers(points, flow, instance, seen, self.others(t), ego_motion,
+                           self.ground_z(t), self.cluster, self.cfg)  # fmt: skip
 
     def _frame(self, j: int) -> tuple[np.ndarray, float]:
         """Frame j's points the network sees, and its ground height."""

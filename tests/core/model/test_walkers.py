@@ -17,7 +17,7 @@ from semanticflow_core.data.frame import Frame
 from semanticflow_core.geometry import transform_points
 from semanticflow_core.losses.slow_targets import OtherFrame
 from semanticflow_core.model import MODEL_PRESETS, SemanticFlowNet
-from semanticflow_core.model.infer import infer_scene, scene_ego_motions
+from semanticflow_core.model.infer import infer_scene
 from semanticflow_core.model.walkers import FrameWindow, WalkerConfig, add_walkers
 from semanticflow_core.rigid import translation
 from semanticflow_core.train.config import TrainConfig
@@ -100,7 +100,7 @@ def _sequence(path, frames=9):
 
 def test_the_window_brings_the_frames_it_needs_into_t_seen_points_only(tmp_path):
     with open_scene(_sequence(tmp_path / "s.h5")) as scene:
-        win = FrameWindow(scene, scene_ego_motions(scene), 32.0, True, span=4)
+        win = FrameWindow(scene, 32.0, True, ClusterConfig(), WalkerConfig(span=4))
         others = win.others(2)
         assert [o.k for o in others] == [-2, -1, 1, 2, 3, 4]  # frames 0-6
         for o in others:
