@@ -113,11 +113,12 @@ checkpoint-sim: $(STAMP)
 # 2. checkpoints/tiny.pt: tiny_teacher.pt distilled from its own refined, gated flow
 # (train --teacher) on the same pooled data, with slow movers' targets over ±4 frames,
 # walkers ψ missed and balanced clusters: 1200 steps (checkpoints/tiny_distill.json,
-# runs/tiny_distill/), then 2400 more (checkpoints/tiny_distill_more.json); the last
-# checkpoint is exported (docs/experiments/2026-12-24-distillation.md).
+# runs/tiny_distill/), then 2400 more (checkpoints/tiny_distill_more.json), then 2400
+# more from a gentler lr of 3e-4 (checkpoints/tiny_polish.json, runs/tiny_polish/); the
+# last checkpoint is exported (docs/experiments/2026-12-24-distillation.md).
 # Validated every 200/400 steps on 3 default scenes. The AV2 pair of ../shared is the
 # validation pair for moving objects and is never trained on (benchmarks/bench_real.py).
-# About 15 minutes for stage 1 and 45 for stage 2 on 2 CPU cores; resumable.
+# About 15 minutes for stage 1 and 75 for stage 2 on 2 CPU cores; resumable.
 KITTI_SEQ := ../shared/data/kitti/odometry/sequences/00
 STREET_DATA := runs/learning/train_real_11500_32x8
 REAL_KITTI := runs/real/train_kitti/kitti00_f00-19.h5
@@ -138,10 +139,14 @@ checkpoint: $(STAMP)
 	  if [ -f runs/tiny_distill/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --config checkpoints/tiny_distill.json --data $(POOLED) \
 	  --val $(VAL_DATA) --out runs/tiny_distill $$R; fi
-	if [ -f runs/tiny_distill_more/last.pt ]; then R=--resume; fi; \
+	if [ -f runs/tiny_distill_more/summary.json ]; then :; else \
+	  if [ -f runs/tiny_distill_more/last.pt ]; then R=--resume; fi; \
 	  $(BIN)/semanticflow train --config checkpoints/tiny_distill_more.json --data $(POOLED) \
-	  --val $(VAL_DATA) --out runs/tiny_distill_more $$R
-	$(BIN)/semanticflow export-checkpoint runs/tiny_distill_more/last.pt checkpoints/tiny.pt
+	  --val $(VAL_DATA) --out runs/tiny_distill_more $$R; fi
+	if [ -f runs/tiny_polish/last.pt ]; then R=--resume; fi; \
+	  $(BIN)/semanticflow train --config checkpoints/tiny_polish.json --data $(POOLED) \
+	  --val $(VAL_DATA) --out runs/tiny_polish $$R
+	$(BIN)/semanticflow export-checkpoint runs/tiny_polish/last.pt checkpoints/tiny.pt
 
 # The recipe of the shipped-model issue (docs/model.md, "The recipe"), into
 # checkpoints/tiny_varied.pt: 80 varied scenes of 6 frames (family 11000; sensors
