@@ -118,7 +118,8 @@ checkpoint-sim: $(STAMP)
 # last checkpoint is exported (docs/experiments/2026-12-24-distillation.md).
 # Validated every 200/400 steps on 3 default scenes. The AV2 pair of ../shared is the
 # validation pair for moving objects and is never trained on (benchmarks/bench_real.py).
-# About 15 minutes for stage 1 and 75 for stage 2 on 2 CPU cores; resumable.
+# About 15 minutes for stage 1 and 90 for stage 2 (three runs, each labelling and
+# caching its pairs first) on 2 CPU cores; resumable.
 KITTI_SEQ := ../shared/data/kitti/odometry/sequences/00
 STREET_DATA := runs/learning/train_real_11500_32x8
 REAL_KITTI := runs/real/train_kitti/kitti00_f00-19.h5

@@ -129,11 +129,11 @@ def test_the_shipped_model_gives_the_passing_car_its_own_instance(passing):
 @pytest.mark.skipif(not CHECKPOINT.exists(), reason="no shipped checkpoints/tiny.pt")
 def test_the_shipped_model_calls_no_part_of_the_parked_car_moving(passing):
     """The distilled tiny.pt smears more of the mover's motion onto the parked car than
-    tiny_teacher.pt did (median 0.97 m in pair 1): its far end, given 0.01-0.5 m, is an
-    instance of its own (81 of 347 points) with 33 points of static evidence, under a
-    seed's 45 alone; grouped with the cut part's evidence across instances
-    (``split_still``) it is cut too. Refined, the cut piece is fitted on its own, and its
-    fit stands it still (the network gave it 0.97 m)."""
+    tiny_teacher.pt did (median 0.97 m in pair 1): its far end, given less, is an
+    instance of its own (73-81 of 347 points, by checkpoint) whose static evidence holds
+    fewer points than a seed's 45 alone; grouped with the cut part's evidence across
+    instances (``split_still``) it is cut too. Refined, the cut piece is fitted on its
+    own, and its fit stands it still."""
     from semanticflow_core.model.infer import refined_flow
     from semanticflow_core.model.refine import RefineConfig
 
